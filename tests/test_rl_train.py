@@ -110,3 +110,22 @@ def test_train__time_budget_stops_early() -> None:
     result = train(_config("ppo", steps=10_000_000, time_budget_s=2.0))
     assert result.timesteps < 10_000_000
     assert result.train_time_s < 30
+
+
+def test_train__tensorboard_gets_ppo_cloning_and_heldout_scalars(instances, tmp_path) -> None:
+    pytest.importorskip("tensorboard")
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    logs = tmp_path / "logs"
+    train(_config("bc+ppo", steps=512, bc_epochs=2, dagger_rounds=0, log_dir=str(logs),
+                  eval_every_s=1e9), instances[:2])
+    events = list(logs.glob("events.out.tfevents.*"))
+    assert len(events) == 1
+    acc = EventAccumulator(str(events[0]))
+    acc.Reload()
+    tags = set(acc.Tags()["scalars"])
+    assert {"bc/loss", "bc/accuracy", "eval/success_rate", "eval/mean_soc_solved",
+            "train/loss", "rollout/ep_rew_mean"} <= tags
+    assert [e.step for e in acc.Scalars("bc/loss")] == [1, 2]
+    assert len(acc.Scalars("eval/success_rate")) == 4  # init, two cloning epochs, final
+    assert all(0.0 <= e.value <= 1.0 for e in acc.Scalars("eval/success_rate"))

@@ -20,8 +20,13 @@ training have passed. With ``eval_instances`` the policy (sampling at ``temperat
 ``eval_deterministic``) is evaluated on them every
 ``eval_every_s`` seconds of training (evaluation time is excluded from the training clock); the
 points form the success-vs-training-time curve (:attr:`TrainResult.curve`, also written as
-``curve.csv`` into ``log_dir``). SB3's logger writes CSV into ``log_dir`` and TensorBoard event
-files when the ``tensorboard`` package is installed. ``device="auto"`` uses CUDA when available.
+``curve.csv`` into ``log_dir``). SB3's logger writes CSV (``progress.csv``) into ``log_dir`` and
+TensorBoard event files when the ``tensorboard`` package is installed (the ``tensorboard`` extra):
+PPO's own ``rollout/*`` and ``train/*`` scalars (step = agent-steps), every held-out evaluation as
+``eval/success_rate``, ``eval/mean_soc_solved``, ``eval/timesteps`` (step = seconds of training,
+the curve's x axis, since PPO's agent-steps stay 0 while cloning), and every cloning epoch as
+``bc/*`` or ``dagger/*`` (``loss``, ``action_loss``, ``value_loss``, ``accuracy``; step = epochs
+so far). ``device="auto"`` uses CUDA when available.
 """
 
 from __future__ import annotations
@@ -159,12 +164,26 @@ class _Clock:
                                      stats["success_rate"], stats["mean_soc_solved"],
                                      int(stats["instances"])))
         self.last_eval = now
+        _log_scalars(model, {"eval/success_rate": stats["success_rate"],
+                             "eval/mean_soc_solved": stats["mean_soc_solved"],
+                             "eval/timesteps": int(timesteps)}, step=round(now))
         if self.cfg.log_dir is not None:  # kept current, so an interrupted run keeps its curve
             write_curve(self.curve, Path(self.cfg.log_dir) / "curve.csv")
         self.paused += time.perf_counter() - t0
         print(f"[eval] {phase} t={now:.0f}s steps={timesteps} success="
               f"{stats['success_rate']:.2f} soc={stats['mean_soc_solved']:.1f}",
               file=sys.stderr, flush=True)
+
+
+def _log_scalars(model: Any, values: dict[str, float], *, step: int) -> None:
+    """Write ``values`` through the model's SB3 logger (CSV, TensorBoard) as one row at
+    ``step``, like SB3's ``EvalCallback`` does; a no-op before a logger is set."""
+    logger = getattr(model, "_logger", None)
+    if logger is None:
+        return
+    for key, value in values.items():
+        logger.record(key, value)
+    logger.dump(step=step)
 
 
 class _BudgetCallback(BaseCallback):
@@ -254,6 +273,10 @@ def _clone(cfg: TrainConfig, model: Any, demos: Any, clock: Any, result: TrainRe
 
     def after_epoch(epoch: Any) -> None:
         result.bc_history.append(epoch)
+        _log_scalars(model, {f"{phase}/loss": epoch.loss, f"{phase}/action_loss": epoch.action_loss,
+                             f"{phase}/value_loss": epoch.value_loss,
+                             f"{phase}/accuracy": epoch.accuracy},
+                     step=len(result.bc_history))
         clock.maybe_evaluate(model, phase, 0, force=True)
 
     behaviour_cloning(model.policy, demos, epochs=epochs, batch_size=cfg.bc_batch_size,
