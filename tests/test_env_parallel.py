@@ -327,3 +327,43 @@ def test_pickle__round_trip_continues_the_episode(warehouse_map, warehouse_even1
                 else:
                     np.testing.assert_array_equal(da[k], db[k])
     np.testing.assert_array_equal(env.render(), clone.render())
+
+
+# -- observations off (planner-driven episodes) ---------------------------------------------------
+def test_observations_off__none_per_agent_everything_else_unchanged(warehouse_map,
+                                                                     warehouse_even1):
+    on = parallel_env(warehouse_map, warehouse_even1, num_agents=30, on_goal="remove")
+    off = parallel_env(warehouse_map, warehouse_even1, num_agents=30, on_goal="remove",
+                       observations=False)
+    assert on.build_observations and not off.build_observations
+    obs_on, infos_on = on.reset(seed=1)
+    obs_off, infos_off = off.reset(seed=1)
+    assert obs_off == dict.fromkeys(obs_on)
+    rng = np.random.default_rng(1)
+    for t in range(40):
+        if not on.agents:
+            break
+        actions = {a: int(rng.integers(5)) for a in on.agents}
+        out_on, out_off = on.step(actions), off.step(actions)
+        assert out_on[0].keys() == out_off[0].keys()
+        if not 10 < t <= 20:
+            assert all(v is None for v in out_off[0].values())
+        for d_on, d_off in zip(out_on[1:4], out_off[1:4], strict=True):
+            assert d_on == d_off
+        assert out_on[4].keys() == out_off[4].keys()
+        for agent, info in out_on[4].items():
+            assert info.keys() == out_off[4][agent].keys()
+            for key in info:
+                np.testing.assert_array_equal(info[key], out_off[4][agent][key])
+        np.testing.assert_array_equal(on.state(), off.state())
+        if t == 10:  # turned back on between steps: the exact observations again
+            off.build_observations = True
+        if 10 < t <= 20:
+            for agent, window in out_on[0].items():
+                np.testing.assert_array_equal(window, out_off[0][agent])
+        if t == 20:
+            off.build_observations = False
+    with pytest.raises(EnvConfigError, match="bool"):
+        parallel_env(warehouse_map, warehouse_even1, num_agents=3, observations="no")
+    with pytest.raises(EnvConfigError, match="bool"):
+        on.build_observations = 0

@@ -296,3 +296,35 @@ def test_run_episode__env_without_at_goal_infos():
                         ExpertPolicy(ScriptedPlanner(straight_paths)))
     assert quiet.agent_costs == normal.agent_costs == [4, 4] and quiet.success
     assert [s.agents_at_goal for s in quiet.steps] == [s.agents_at_goal for s in normal.steps]
+
+
+def test_run_episode_real__observations_off_only_for_policies_that_do_not_need_them(
+        warehouse_map, warehouse_even1):
+    import mapf_env
+
+    env = mapf_env.parallel_env(warehouse_map, warehouse_even1, num_agents=10, buckets=[0],
+                                max_cycles=40)
+    seen: list[tuple[bool, object]] = []
+
+    class Watching(ExpertPolicy):
+        def act(self, env, observations):
+            seen.append((env.unwrapped.build_observations, next(iter(observations.values()))))
+            return super().act(env, observations)
+
+    expert = Watching("pbs")
+    assert expert.needs_observations is False
+    off = run_episode(env, expert, seed=0)
+    assert seen and all(flag is False and obs is None for flag, obs in seen)
+    assert env.unwrapped.build_observations is True  # restored after the episode
+
+    seen.clear()
+    expert.needs_observations = True   # a policy that reads them gets the windows
+    on = run_episode(env, expert, seed=0)
+    assert all(flag is True and isinstance(obs, np.ndarray) for flag, obs in seen)
+    assert on.agent_costs == off.agent_costs and on.success and off.success
+
+    def wait(observations):
+        assert all(isinstance(o, np.ndarray) for o in observations.values())
+        return {a: 0 for a in observations}
+
+    run_episode(env, CallablePolicy(wait), seed=0)   # no needs_observations: observations on

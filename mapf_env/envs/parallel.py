@@ -64,6 +64,14 @@ the cost-to-go from the BFS distance table, ``clip((d(cell) - d(centre)) / (2r),
 ``state()`` is the global ``(obstacles, agents, goals)`` picture. Each step returns fresh arrays
 (an observation stays valid after later steps).
 
+With ``observations=False`` (or ``env.build_observations = False``, settable between steps)
+``reset`` and ``step`` return ``None`` for every agent's observation and skip building the
+windows: for episodes driven by a centralised planner, which reads the state through
+:meth:`instance` (the evaluator turns it off for policies that declare
+``needs_observations = False``, see :mod:`mapf_env.policies.base`). Everything else (rewards,
+infos, masks, ``state()``) is unchanged, and turning it back on gives exact observations again.
+PettingZoo's API tests need the default, ``True``.
+
 Rewards
 -------
 By default ``-1`` per step for every agent not on its goal after the step, else 0 (the
@@ -88,7 +96,7 @@ Arguments
 ---------
 ``parallel_env(map, scen=None, *, num_agents=None, buckets=None, max_cycles=256, obs_radius=5,
 on_goal="stay", render_mode=None, reward=None, action_mask_in_obs=False, sample_agents=False,
-scenario_kind="random", tile_size=8)``
+scenario_kind="random", tile_size=8, observations=True)``
 
 * ``map``: a :class:`~mapf_env.core.grid.GridMap`, a ``.map`` path, or a map name (a benchmark
   file in ``MAPF_ENV_DATA`` or a built-in generator name such as ``"warehouse-10-20-10-2-1"``).
@@ -106,11 +114,15 @@ scenario_kind="random", tile_size=8)``
 * ``sample_agents``: draw ``num_agents`` random rows of the scenario per episode (reset RNG).
 * ``scenario_kind``: ``"random"`` or ``"even"`` for generated scenarios.
 * ``tile_size``: pixels per cell of ``rgb_array`` / ``human`` frames.
+* ``observations``: build observations (default); False returns ``None`` for each agent
+  (see "Observations").
 
 Version History
 ---------------
 * v0: initial release (step rule of DESIGN.md, egocentric 4-channel observations, ``state()``,
   action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering).
+* v0 (same dynamics): ``observations=False`` / ``build_observations`` to skip observation
+  building in planner-driven episodes.
 """
 
 from __future__ import annotations
@@ -133,7 +145,7 @@ from mapf_env.envs import observations as obs_mod
 from mapf_env.envs.config import EnvConfig
 from mapf_env.envs.rewards import RewardSpec
 from mapf_env.envs.world import MAPFWorld
-from mapf_env.errors import InvalidActionError
+from mapf_env.errors import EnvConfigError, InvalidActionError
 from mapf_env.types import NUM_ACTIONS
 
 AgentID = str
@@ -179,7 +191,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
                  render_mode: str | None = None,
                  reward: RewardSpec | Mapping[str, float] | None = None,
                  action_mask_in_obs: bool = False, sample_agents: bool = False,
-                 scenario_kind: str = "random", tile_size: int = 8) -> None:
+                 scenario_kind: str = "random", tile_size: int = 8,
+                 observations: bool = True) -> None:
         self.config = EnvConfig.build(
             map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
             obs_radius=obs_radius, on_goal=on_goal, reward=reward,
@@ -205,6 +218,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._np_random_seed: int | None = None
         self._window = None
         self._started = False
+        self.build_observations = observations
 
     # -- spaces ---------------------------------------------------------------------------------
     def _check_agent(self, agent: AgentID) -> None:
@@ -242,6 +256,18 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
             raise ValueError(f"expected max_cycles as an integer >= 1, found {value!r}")
         self._max_cycles = int(value)
+
+    @property
+    def build_observations(self) -> bool:
+        """Whether ``reset``/``step`` build observations (else ``None`` per agent; settable)."""
+        return self._build_observations
+
+    @build_observations.setter
+    def build_observations(self, value: bool) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise EnvConfigError(f"expected observations / build_observations as a bool, found "
+                                 f"{value!r}")
+        self._build_observations = bool(value)
 
     @property
     def grid(self) -> GridMap:
@@ -423,9 +449,11 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         return out
 
     def _observations(self, rows: np.ndarray, idx: list[int] | None) -> dict[AgentID, Any]:
+        names = self.possible_agents if idx is None else [self.possible_agents[i] for i in idx]
+        if not self._build_observations:
+            return dict.fromkeys(names)
         out = np.empty(self._obs_shape, dtype=np.float32)
         self._world.observe(out, rows)
-        names = self.possible_agents if idx is None else [self.possible_agents[i] for i in idx]
         windows = list(out) if idx is None else [out[i] for i in idx]
         if not self.config.action_mask_in_obs:
             return dict(zip(names, windows, strict=True))

@@ -22,10 +22,11 @@ Agent selection (``selection=``):
 
 from __future__ import annotations
 
+import contextlib
 import math
 import os
 import time
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -34,7 +35,7 @@ import numpy as np
 from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation.progress import progress_bar
 from mapf_env.evaluation.records import EpisodeRecord, StepRecord
-from mapf_env.policies.base import instance_agents, policy_name, reset_policy
+from mapf_env.policies.base import instance_agents, needs_observations, policy_name, reset_policy
 
 SELECTIONS: tuple[str, ...] = ("first-n", "buckets")
 
@@ -121,9 +122,37 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
         on_step: optional ``on_step(env, step_record)`` called after every ``env.step`` (outside
             the timed sections), e.g. to grab rendered frames.
 
+    A policy that declares ``needs_observations = False`` (an expert) runs with the env's
+    observation building off (``env.unwrapped.build_observations``, restored afterwards), so
+    ``env.step`` does only what such a policy uses; see :mod:`mapf_env.policies.base`.
+
     Returns:
         the :class:`EpisodeRecord`.
     """
+    with _observations_for(env, policy):
+        return _run_episode(env, policy, seed, max_planner_failures, scenario, selection,
+                            progress, on_reset, on_step)
+
+
+@contextlib.contextmanager
+def _observations_for(env: Any, policy: Any) -> Iterator[None]:
+    """Turn the env's observations off while ``policy`` (not needing them) runs in it."""
+    base = env.unwrapped
+    if needs_observations(policy) or not hasattr(base, "build_observations"):
+        yield
+        return
+    previous = base.build_observations
+    base.build_observations = False
+    try:
+        yield
+    finally:
+        base.build_observations = previous
+
+
+def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: int | None,
+                 scenario: str | None, selection: str, progress: Any,
+                 on_reset: Callable[[Any], None] | None,
+                 on_step: Callable[[Any, StepRecord], None] | None) -> EpisodeRecord:
     observations, infos = env.reset(seed=seed)
     base = env.unwrapped
     agents = list(base.possible_agents)

@@ -13,6 +13,12 @@ A policy may also expose ``last_info`` (an :class:`ActInfo`, or None): what its 
 actions came from, and the failure if the call failed. The evaluator copies it into each step's
 :class:`~mapf_env.evaluation.records.StepRecord`; policies without planners leave it None.
 
+A policy may declare ``needs_observations = False`` (default True when absent): it never reads
+the observations passed to ``act`` beyond their keys (an expert reads the state through
+``env.unwrapped.instance()``). :func:`mapf_env.evaluation.run_episode` then turns the env's
+observation building off for the episode (``build_observations``, see
+:mod:`mapf_env.envs.parallel`), and ``act`` receives ``None`` for every agent's observation.
+
 ``reset(env)`` without a ``seed`` parameter is accepted too: :func:`reset_policy` calls whichever
 form the policy implements.
 """
@@ -83,6 +89,11 @@ def reset_policy(policy: Any, env: Any, seed: int | None = None) -> None:
         reset(env, seed=seed)
     else:
         reset(env)
+
+
+def needs_observations(policy: Any) -> bool:
+    """``policy.needs_observations`` when present (module docstring), else True."""
+    return bool(getattr(policy, "needs_observations", True))
 
 
 def policy_name(policy: Any) -> str:

@@ -45,11 +45,12 @@ from __future__ import annotations
 import time
 from typing import Any, Literal
 
+import numba as nb
 import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
-from mapf_env.planners.base import Planner, PlanResult, make_planner, path_costs
+from mapf_env.planners.base import Planner, PlanResult, make_planner
 from mapf_env.policies.base import ActInfo, instance_agents
 
 ReplanMode = Literal["every_step", "on_deviation", "once"]
@@ -79,7 +80,12 @@ class ExpertPolicy:
         planner: the planner object.
         last_info: the :class:`ActInfo` of the latest ``act`` call.
         calls, failures: planner calls and failed calls in the current episode.
+        needs_observations: False: ``act`` reads the state through
+            ``env.unwrapped.instance()``, never the observations (so the evaluator turns the
+            env's observation building off; :mod:`mapf_env.policies.base`).
     """
+
+    needs_observations = False
 
     def __init__(self, planner: str | Planner, *, replan: ReplanMode = "every_step",
                  time_limit: float = 60.0, switch: SwitchRule = "if_better", seed: int | None = None,
@@ -228,10 +234,7 @@ class ExpertPolicy:
         positions = instance.starts
         if self._plan is None:
             return np.zeros(positions.shape[0], dtype=np.int64)
-        target = self._plan.cells(self._step + 1)
-        match = instance.grid.neighbors[positions] == target[:, None]
-        # Column 0 (wait) matches when target == position, so argmax picks wait before any move.
-        return np.where(match.any(axis=1), match.argmax(axis=1), 0)
+        return self._plan.actions(self._step + 1, positions, instance.grid.neighbors)
 
     def __repr__(self) -> str:
         return (f"ExpertPolicy(planner={self.planner!r}, replan={self.replan!r}, "
@@ -259,29 +262,26 @@ class _Plan:
         """The plan of ``result``, after checking the planner kept its side of the contract
         (one non-empty path per agent, from its current cell to its goal)."""
         paths = result.paths
-        if len(paths) != instance.num_agents:
+        n = len(paths)
+        if n != instance.num_agents:
             raise PlannerError(f"expected {instance.num_agents} paths from the planner, "
-                               f"found {len(paths)}")
-        lengths = np.array(list(map(len, paths)), dtype=np.int64)
-        if lengths.size and lengths.min() == 0:
-            bad = int(np.argmin(lengths))
-            raise PlannerError(f"expected a path for every agent, found an empty one for {bad}")
-        flat = (np.concatenate(paths).astype(np.int32, copy=False) if paths
+                               f"found {n}")
+        lengths = np.fromiter(map(len, paths), dtype=np.int64, count=n)
+        flat = (np.concatenate(paths).astype(np.int32, copy=False) if n
                 else np.zeros(0, dtype=np.int32))
-        offsets = np.cumsum(lengths) - lengths
-        plan = cls(flat, offsets, lengths, lengths - 1)
-        starts = plan.cells(0)
-        for label, ours, theirs in (("start at its current cell", starts, instance.starts),
-                                    ("end at its goal", plan.goals, instance.goals)):
-            if not np.array_equal(ours, theirs):
-                bad = int(np.flatnonzero(ours != theirs)[0])
-                raise PlannerError(f"expected agent {bad}'s path to {label} {int(theirs[bad])}, "
-                                   f"found {int(ours[bad])}")
-        ends = np.flatnonzero(lengths > 1)
-        if ends.size and np.any(flat[offsets[ends] + lengths[ends] - 2] == plan.goals[ends]):
-            # trailing waits despite the contract: count each path's cost properly
-            plan.costs = path_costs(paths).astype(np.int64)
-        return plan
+        offsets = np.empty(n, dtype=np.int64)
+        costs = np.empty(n, dtype=np.int64)
+        bad = _check_plan_kernel(flat, lengths, instance.starts, instance.goals, offsets, costs)
+        if bad >= 0:
+            agent, problem = divmod(bad, 3)
+            if problem == 0:
+                raise PlannerError(f"expected a path for every agent, found an empty one for "
+                                   f"{agent}")
+            label, theirs, cell = (("start at its current cell", instance.starts, 0)
+                                   if problem == 1 else ("end at its goal", instance.goals, -1))
+            raise PlannerError(f"expected agent {agent}'s path to {label} "
+                               f"{int(theirs[agent])}, found {int(paths[agent][cell])}")
+        return cls(flat, offsets, lengths, costs)
 
     @property
     def num_agents(self) -> int:
@@ -291,8 +291,20 @@ class _Plan:
         """Each agent's planned cell at ``step`` (its goal once its path has ended)."""
         return self.flat[self.offsets + np.minimum(step, self.lengths - 1)]
 
+    def follows(self, step: int, positions: np.ndarray, goals: np.ndarray) -> bool:
+        """Whether ``positions`` are the plan's cells at ``step`` and ``goals`` its goals."""
+        return _follows_kernel(self.flat, self.offsets, self.lengths, step, positions,
+                               self.goals, goals)
+
+    def actions(self, step: int, positions: np.ndarray, neighbors: np.ndarray) -> np.ndarray:
+        """The action moving each agent from ``positions`` to its planned cell at ``step``
+        (wait where that cell is not a neighbour)."""
+        out = np.empty(positions.shape[0], dtype=np.int64)
+        _actions_kernel(self.flat, self.offsets, self.lengths, step, positions, neighbors, out)
+        return out
+
     def remaining_cost(self, step: int) -> int:
-        return int(np.maximum(self.costs - step, 0).sum())
+        return _remaining_cost_kernel(self.costs, step)
 
     def subset(self, rows: np.ndarray) -> _Plan:
         return _Plan(self.flat, self.offsets[rows], self.lengths[rows], self.costs[rows])
@@ -302,3 +314,65 @@ class _Plan:
         horizon = max(int(self.lengths.max(initial=1)) - step, 1)
         steps = np.arange(step, step + horizon)[None, :]
         return self.flat[self.offsets[:, None] + np.minimum(steps, (self.lengths - 1)[:, None])]
+
+
+# The plan's per-step work in numba: per-agent numpy expressions (gathers, comparisons, argmax)
+# cost a few microseconds each and several times that right after a planner call has evicted
+# the caches, which is when the expert runs them.
+@nb.njit(cache=True, nogil=True)
+def _check_plan_kernel(flat, lengths, starts, goals, offsets, costs):
+    """Fill ``offsets`` and ``costs`` (trailing waits at the goal not counted) of the paths
+    stored back to back in ``flat``; -1, or ``3 * agent + problem`` for the first agent with an
+    empty path (problem 0), else the first not starting at ``starts`` (1), else the first not
+    ending at ``goals`` (2)."""
+    n = lengths.shape[0]
+    at = 0
+    for i in range(n):
+        if lengths[i] == 0:
+            return 3 * i
+        offsets[i] = at
+        at += lengths[i]
+    for i in range(n):
+        if flat[offsets[i]] != starts[i]:
+            return 3 * i + 1
+    for i in range(n):
+        end = offsets[i] + lengths[i] - 1
+        if flat[end] != goals[i]:
+            return 3 * i + 2
+        last = lengths[i] - 1
+        while last > 0 and flat[offsets[i] + last - 1] == goals[i]:
+            last -= 1
+        costs[i] = last
+    return -1
+
+
+@nb.njit(cache=True, nogil=True)
+def _follows_kernel(flat, offsets, lengths, step, positions, plan_goals, goals):
+    for i in range(lengths.shape[0]):
+        if flat[offsets[i] + min(step, lengths[i] - 1)] != positions[i] \
+                or plan_goals[i] != goals[i]:
+            return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _actions_kernel(flat, offsets, lengths, step, positions, neighbors, out):
+    """Column 0 of ``neighbors`` is the cell itself, so a target equal to the position (or not
+    adjacent to it) gives 0, wait."""
+    for i in range(lengths.shape[0]):
+        target = flat[offsets[i] + min(step, lengths[i] - 1)]
+        p = positions[i]
+        action = 0
+        for a in range(1, 5):
+            if neighbors[p, a] == target:
+                action = a
+                break
+        out[i] = action
+
+
+@nb.njit(cache=True, nogil=True)
+def _remaining_cost_kernel(costs, step):
+    total = 0
+    for i in range(costs.shape[0]):
+        total += max(costs[i] - step, 0)
+    return total
