@@ -493,14 +493,15 @@ def step_observe_kernel(neighbors, actions, positions, goals, active, at_goal, o
 
 
 @nb.njit(cache=True, nogil=True)
-def info_keys_kernel(positions, at_goal, collided, invalid, out):
-    """``out[i] = 8 * cell + 4 * at_goal + 2 * collided + invalid`` for the agents of env 0.
+def info_keys_kernel(cell_pattern, positions, at_goal, collided, invalid, out):
+    """``out[i] = 8 * cell_pattern[cell] + 4 * at_goal + 2 * collided + invalid`` for the
+    agents of env 0, ``cell_pattern`` the action-mask bits of each cell.
 
     Everything an agent's ``infos`` entry holds is a function of this key (its action mask
-    depends on the cell only), so the PettingZoo env can share one entry per key.
+    depends on the cell's pattern only), so the PettingZoo env can keep one template per key.
     """
     for i in range(positions.shape[1]):
-        out[i] = (8 * positions[0, i] + 4 * at_goal[0, i] + 2 * collided[0, i]
+        out[i] = (8 * cell_pattern[positions[0, i]] + 4 * at_goal[0, i] + 2 * collided[0, i]
                   + invalid[0, i])
     return out
 

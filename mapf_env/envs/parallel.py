@@ -81,8 +81,8 @@ the configurable terms).
 Infos
 -----
 ``at_goal`` (bool, after the step), ``collisions`` (int, 0 or 1, see rule 4), ``invalid_action``
-(bool), ``action_mask`` (int8 array of 5, read-only, for the agent's current cell; shared by
-the agents on that cell). Every step returns fresh, mutable dicts (wrappers may add keys).
+(bool), ``action_mask`` (int8 array of 5, read-only, for the agent's current cell; one array is
+shared by all agents whose cells allow the same moves). Every step returns fresh, mutable dicts (wrappers may add keys).
 
 Seeding
 -------
@@ -151,27 +151,30 @@ from mapf_env.types import NUM_ACTIONS
 AgentID = str
 
 
-class _InfoCache(dict):
-    """``key -> info template`` for the keys of :func:`kernels.info_keys_kernel`, built on first
-    use; every step hands out copies (copying a 4-key dict is about 3x cheaper than building it)."""
+class _InfoTables:
+    """What an ``infos`` entry can hold, built once per env.
 
-    __slots__ = ("mask_rows",)
+    An entry is a function of the agent's cell only through its action mask, and a cell's mask
+    is one of ``2**5`` patterns (bit ``a`` set where action ``a`` stays on a free cell), so
+    there are ``2**5 * 8`` possible entries: one template each, indexed by the key of
+    :func:`kernels.info_keys_kernel` (``8 * pattern + 4 * at_goal + 2 * collided + invalid``).
+    Every step hands out copies of the templates: a copy is about 3x cheaper than building a
+    dict, and 256 templates (with 32 shared, read-only masks) stay in cache where one per cell
+    would not.
+    """
 
-    #: entries kept before the cache starts over (bounds its memory on very large maps)
-    LIMIT = 1 << 16
+    __slots__ = ("cell_pattern", "masks", "templates")
 
-    def __init__(self, mask_rows: list[np.ndarray]) -> None:
-        super().__init__()
-        self.mask_rows = mask_rows
-
-    def __missing__(self, key: int) -> dict[str, Any]:
-        if len(self) >= self.LIMIT:
-            self.clear()
-        cell, flags = divmod(key, 8)
-        info = {"at_goal": bool(flags & 4), "collisions": (flags >> 1) & 1,
-                "invalid_action": bool(flags & 1), "action_mask": self.mask_rows[cell]}
-        self[key] = info
-        return info
+    def __init__(self, static_masks: np.ndarray) -> None:
+        bits = np.int64(1) << np.arange(NUM_ACTIONS, dtype=np.int64)
+        self.cell_pattern = (static_masks.astype(np.int64) * bits).sum(axis=1)
+        table = ((np.arange(1 << NUM_ACTIONS)[:, None] & bits) > 0).astype(np.int8)
+        table.setflags(write=False)
+        self.masks: list[np.ndarray] = list(table)
+        self.templates: list[dict[str, Any]] = [
+            {"at_goal": bool(flags & 4), "collisions": (flags >> 1) & 1,
+             "invalid_action": bool(flags & 1), "action_mask": self.masks[pattern]}
+            for pattern in range(1 << NUM_ACTIONS) for flags in range(8)]
 
 
 class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
@@ -207,10 +210,10 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._max_cycles = cfg.max_cycles
         self._actions = np.zeros((1, cfg.num_agents), dtype=np.int64)
         self._obs_shape = (cfg.num_agents, *obs_mod.window_shape(cfg.obs_radius))
-        self._masks = obs_mod.static_action_masks(cfg.grid)
-        self._mask_rows = list(self._masks)
-        self._info_cache = _InfoCache(self._mask_rows)
+        self._info = _InfoTables(obs_mod.static_action_masks(cfg.grid))
         self._info_keys = np.zeros(cfg.num_agents, dtype=np.int64)
+        self._all_false = dict.fromkeys(self.possible_agents, False)
+        self._zero_rewards = dict.fromkeys(self.possible_agents, 0.0)
         self._obs_spaces: dict[AgentID, gymnasium.Space] = {}
         self._act_spaces: dict[AgentID, gymnasium.Space] = {}
         self.state_space = obs_mod.state_space(cfg.grid)
@@ -388,7 +391,11 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             idx = None
         observations = self._observations(rows, idx)
         names = live_before
-        rewards = dict(zip(names, self._values(world.rewards[0].tolist(), idx), strict=True))
+        if idx is None:   # filling a copy of a dict of all agents skips dict(zip)'s resizes
+            rewards = self._zero_rewards.copy()
+            rewards.update(zip(names, world.rewards[0].tolist(), strict=True))
+        else:
+            rewards = dict(zip(names, self._values(world.rewards[0].tolist(), idx), strict=True))
         terminations = self._flags(names, world.terminated[0], idx)
         truncations = self._flags(names, world.truncated[0], idx)
         infos = self._infos(idx)
@@ -407,7 +414,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
     def _flags(self, names: list[AgentID], flags: np.ndarray,
                idx: list[int] | None) -> dict[AgentID, bool]:
         if not flags.any():
-            return dict.fromkeys(names, False)
+            return self._all_false.copy() if idx is None else dict.fromkeys(names, False)
         return dict(zip(names, self._values(flags.tolist(), idx), strict=True))
 
     def _fill_actions(self, actions: Mapping[AgentID, Any]) -> None:
@@ -462,21 +469,21 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
                 for a, o, m in zip(names, windows, masks, strict=True)}
 
     def _current_masks(self, idx: list[int] | None) -> list[np.ndarray]:
-        rows = self._mask_rows
-        cells = self._world.positions[0].tolist()
+        patterns = self._info.cell_pattern[self._world.positions[0]].tolist()
         if idx is not None:
-            cells = [cells[i] for i in idx]
-        return [rows[c] for c in cells]  # shared read-only rows of the static mask table
+            patterns = [patterns[i] for i in idx]
+        return list(map(self._info.masks.__getitem__, patterns))  # shared, read-only
 
     def _infos(self, idx: list[int] | None) -> dict[AgentID, dict[str, Any]]:
         w = self._world
-        keys = kernels.info_keys_kernel(w.positions, w.at_goal, w.collided, w.invalid,
-                                        self._info_keys).tolist()
+        keys = kernels.info_keys_kernel(self._info.cell_pattern, w.positions, w.at_goal,
+                                        w.collided, w.invalid, self._info_keys).tolist()
         names = self.possible_agents
         if idx is not None:
             names = [names[i] for i in idx]
             keys = [keys[i] for i in idx]
-        return dict(zip(names, [t.copy() for t in map(self._info_cache.__getitem__, keys)],
+        # C-level loops all the way: a fresh dict per agent, copied from its template
+        return dict(zip(names, map(dict.copy, map(self._info.templates.__getitem__, keys)),
                         strict=True))
 
     # -- rendering ------------------------------------------------------------------------------
@@ -520,15 +527,12 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
     def __getstate__(self) -> dict[str, Any]:
         state = self.__dict__.copy()
         state["_window"] = None  # a display connection cannot travel; it reopens on render()
-        del state["_mask_rows"]  # per-cell views of _masks, rebuilt on load
-        del state["_info_cache"]
+        del state["_info"]  # templates holding shared read-only masks, rebuilt on load
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._masks.setflags(write=False)
-        self._mask_rows = list(self._masks)
-        self._info_cache = _InfoCache(self._mask_rows)
+        self._info = _InfoTables(obs_mod.static_action_masks(self.config.grid))
 
 
 MAPFParallelEnv.__doc__ = (MAPFParallelEnv.__doc__ or "") + "\n\n" + (__doc__ or "")
