@@ -8,7 +8,8 @@ mapf_env.
 Usage: ``python _pogema_sb3_worker.py REQUEST.json`` where the request holds ``map`` (rows of
 ``.``/``#``), ``starts``/``goals`` (``[[r, c], ...]``), ``obs_radius``, ``max_steps``, ``mode``
 (``"learn"``: ``PPO.learn`` for ``timesteps``, whole wall time; ``"rollout"``: the same run, only
-the time of its rollout-collection phases; ``"collect"``: random actions through the vec env for
+the time of its rollout-collection phases; ``"adapter"``: the same run, only the time spent
+inside the vec env; ``"collect"``: random actions through the vec env for
 ``steps`` steps), the PPO settings ``n_steps``, ``batch_size``, ``n_epochs``, ``seed`` and
 ``threads``. Prints one JSON line: ``{"seconds": ..., "agent_steps": ..., "versions": {...}}``.
 
@@ -24,6 +25,7 @@ import time
 
 import numpy as np
 from _sb3_timing import collection_timer as _collection_timer
+from _sb3_timing import step_timer as _step_timer
 
 
 def _network_kwargs():
@@ -122,6 +124,9 @@ def main() -> None:
         from stable_baselines3 import PPO
 
         torch.manual_seed(int(request["seed"]))  # PPO(seed=) would call the missing seed()
+        venv.reset()  # as on mapf_env's side: first calls out of the timed run
+        venv.step(np.zeros(venv.num_envs, dtype=np.int64))
+        venv = _step_timer(venv)
         model = PPO("MlpPolicy", venv, n_steps=int(request["n_steps"]),
                     batch_size=int(request["batch_size"]), n_epochs=int(request["n_epochs"]),
                     policy_kwargs=_network_kwargs(), device="cpu",
@@ -133,6 +138,8 @@ def main() -> None:
         agent_steps = int(model.num_timesteps)
         if request["mode"] == "rollout":
             seconds, agent_steps = timer.seconds, timer.steps
+        elif request["mode"] == "adapter":
+            seconds, agent_steps = venv.seconds, venv.steps
         versions["policy_parameters"] = int(sum(p.numel() for p in model.policy.parameters()))
     print(json.dumps({"seconds": seconds, "agent_steps": agent_steps, "versions": versions}))
 

@@ -4,12 +4,15 @@ Setting (both sides): warehouse-10-20-10-2-1, the first ``--agents`` (default 64
 warehouse-10-20-10-2-1-even-1, observation radius 5, agents stay on their goals, one env with one
 SB3 row per agent (parameter sharing), the same policy network (``MAPFWindowCNN``: 3x3 convs
 16-32-32 + linear 128, heads 64), ``PPO(n_steps, batch_size, n_epochs)`` identical, torch on one
-thread. Two measurements, alternating ours and POGEMA's ``--repeats`` times in one run:
+thread. Four measurements, alternating ours and POGEMA's ``--repeats`` times in one run:
 
 * ``learn``: agent-steps per second of wall time inside ``PPO.learn(total_timesteps)`` (rollout
   collection with the policy network + the PPO updates: what a user waits for);
 * ``rollout``: the same kind of ``PPO.learn`` run, counting only its rollout-collection phases
   (policy forward pass + ``VecEnv.step``; the adapter's share of training), without the updates;
+* ``adapter``: the same kind of ``PPO.learn`` run, counting only the time spent inside the
+  ``VecEnv`` (``reset``/``step_async``/``step_wait``, timed by a thin ``VecEnvWrapper`` on both
+  sides): the adapter's own throughput *during* training, on the policy's actions;
 * ``collect``: agent-steps per second of ``VecEnv.step`` with random actions (env + adapter only,
   no network).
 
@@ -36,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 from _sb3_timing import collection_timer as _collection_timer
+from _sb3_timing import step_timer as _step_timer
 
 REPO = Path(__file__).resolve().parents[1]
 MAP = "warehouse-10-20-10-2-1"
@@ -87,6 +91,9 @@ def ours(mode: str, grid, scen, agents: int, args) -> float:
         for _ in range(args.collect_steps):
             venv.step(rng.integers(0, 5, size=venv.num_envs))
         return venv.num_envs * args.collect_steps / (time.perf_counter() - t0)
+    venv.reset()  # the first calls load the compiled kernels; keep that out of every mode
+    venv.step(np.zeros(venv.num_envs, dtype=np.int64))
+    venv = _step_timer(venv)
     model = PPO("MlpPolicy", venv, n_steps=args.n_steps, batch_size=args.batch_size,
                 n_epochs=args.n_epochs, policy_kwargs=default_policy_kwargs(), seed=args.seed,
                 device="cpu", verbose=0)
@@ -95,6 +102,8 @@ def ours(mode: str, grid, scen, agents: int, args) -> float:
     model.learn(total_timesteps=args.timesteps, callback=timer)
     if mode == "rollout":
         return timer.steps / timer.seconds
+    if mode == "adapter":
+        return venv.steps / venv.seconds
     return model.num_timesteps / (time.perf_counter() - t0)
 
 
@@ -129,8 +138,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-cycles", type=int, default=256)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--modes", nargs="+", default=["collect", "rollout", "learn"],
-                        choices=["collect", "rollout", "learn"])
+    parser.add_argument("--modes", nargs="+", default=["collect", "adapter", "rollout", "learn"],
+                        choices=["collect", "adapter", "rollout", "learn"])
     parser.add_argument("--data", default=os.environ.get("MAPF_ENV_DATA",
                                                          str(REPO.parent / "shared" / "movingai")))
     parser.add_argument("--pogema-python", default=None)
