@@ -379,6 +379,19 @@ def test_plan__cells_costs_and_padding_match_the_paths():
             assert plan.cells(k).tolist() == padded[:, min(k, padded.shape[1] - 1)].tolist()
             shifted = [padded[i, min(k, padded.shape[1] - 1):] for i in range(5)]
             assert plan.remaining_cost(k) == int(path_costs(shifted).sum())
+        fresh = _Plan.checked(result, Instance(grid, starts, goals))  # no actions() cache
+        for k in range(1, padded.shape[1] + 2):
+            here, there = plan.cells(k - 1), plan.cells(k)
+            reference = [next((a for a in range(5) if grid.neighbors[p, a] == t), 0)
+                         for p, t in zip(here.tolist(), there.tolist(), strict=True)]
+            assert plan.actions(k, here, grid.neighbors).tolist() == reference
+            moved = there.copy()
+            moved[int(rng.integers(5))] += 1
+            for cells in (there, moved):   # the cached cells of step k, and the full check
+                expected = cells.tolist() == there.tolist()
+                assert plan.follows(k, cells, goals) is expected
+                assert fresh.follows(k, cells, goals) is expected
+            assert not plan.follows(k, there, goals[::-1])
 
 
 # -- the real planners through the real env -------------------------------------------------------

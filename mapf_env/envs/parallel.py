@@ -214,6 +214,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._info_keys = np.zeros(cfg.num_agents, dtype=np.int64)
         self._all_false = dict.fromkeys(self.possible_agents, False)
         self._zero_rewards = dict.fromkeys(self.possible_agents, 0.0)
+        self._no_observations = dict.fromkeys(self.possible_agents)
         self._obs_spaces: dict[AgentID, gymnasium.Space] = {}
         self._act_spaces: dict[AgentID, gymnasium.Space] = {}
         self.state_space = obs_mod.state_space(cfg.grid)
@@ -458,7 +459,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
     def _observations(self, rows: np.ndarray, idx: list[int] | None) -> dict[AgentID, Any]:
         names = self.possible_agents if idx is None else [self.possible_agents[i] for i in idx]
         if not self._build_observations:
-            return dict.fromkeys(names)
+            return self._no_observations.copy() if idx is None else dict.fromkeys(names)
         out = np.empty(self._obs_shape, dtype=np.float32)
         self._world.observe(out, rows)
         windows = list(out) if idx is None else [out[i] for i in idx]

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import contextlib
 import math
+import operator
 import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
@@ -74,7 +75,7 @@ def _goal_flags(env: Any, infos: dict[str, Any], agents: list[str], index: dict[
     """
     try:
         if len(infos) == len(agents) and list(infos) == agents:   # the common case: one pass
-            return np.array([info["at_goal"] for info in infos.values()], dtype=bool)
+            return np.fromiter(map(_AT_GOAL, infos.values()), dtype=bool, count=len(agents))
         flags = previous.copy()
         for agent, info in infos.items():
             flags[index[agent]] = bool(info["at_goal"])
@@ -87,8 +88,19 @@ def _goal_flags(env: Any, infos: dict[str, Any], agents: list[str], index: dict[
         return flags
 
 
-def _count(infos: dict[str, Any], key: str) -> int:
-    return sum([info.get(key, 0) for info in infos.values()])
+_AT_GOAL = operator.itemgetter("at_goal")
+_COLLISIONS = operator.itemgetter("collisions")
+_INVALID = operator.itemgetter("invalid_action")
+
+
+def _counts(infos: dict[str, Any]) -> tuple[int, int]:
+    """Collisions and invalid actions of one step, summed over ``infos`` (0 where absent)."""
+    values = infos.values()
+    try:   # C-level loops; this runs once per step in every timed episode
+        return int(sum(map(_COLLISIONS, values))), int(sum(map(_INVALID, values)))
+    except KeyError:
+        return (sum([info.get("collisions", 0) for info in values]),
+                sum([info.get("invalid_action", 0) for info in values]))
 
 
 def _policy_params(policy: Any) -> dict[str, Any]:
@@ -178,13 +190,13 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
         t2 = time.perf_counter()
         t = len(steps) + 1
         now = _goal_flags(env, infos, agents, index, at_goal)
+        collisions, invalid = _counts(infos)
         arrival[now & ~at_goal] = t
         at_goal = now
         info = getattr(policy, "last_info", None)
         step = StepRecord(step=t - 1, action_time_s=t1 - t0, env_step_time_s=t2 - t1,
                           agents_at_goal=int(at_goal.sum()),
-                          collisions=int(_count(infos, "collisions")),
-                          invalid_actions=int(_count(infos, "invalid_action")))
+                          collisions=collisions, invalid_actions=invalid)
         if info is not None:
             step.planner_called = info.planner_called
             step.planner_status = info.planner_status

@@ -188,8 +188,7 @@ class ExpertPolicy:
         plan = self._plan
         if plan is None or plan.num_agents != instance.num_agents:
             return False
-        return bool(np.array_equal(plan.cells(self._step), instance.starts)
-                    and np.array_equal(plan.goals, instance.goals))
+        return plan.follows(self._step, instance.starts, instance.goals)
 
     def _needs_plan(self, instance: Instance) -> bool:
         if self.replan == "every_step" or self._plan is None:
@@ -250,12 +249,15 @@ class _Plan:
     index ``cost`` on, so from step ``k`` the cost is ``max(cost - k, 0)``.
     """
 
-    __slots__ = ("flat", "offsets", "lengths", "costs", "goals")
+    __slots__ = ("flat", "offsets", "lengths", "costs", "goals", "_next")
 
     def __init__(self, flat: np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
                  costs: np.ndarray) -> None:
         self.flat, self.offsets, self.lengths, self.costs = flat, offsets, lengths, costs
         self.goals = flat[offsets + lengths - 1]
+        # (step, cells) of the latest actions() call: the next follows() reads one short array
+        # instead of gathering from the paths, which a planner call has just pushed out of cache
+        self._next: tuple[int, np.ndarray] | None = None
 
     @classmethod
     def checked(cls, result: PlanResult, instance: Instance) -> _Plan:
@@ -293,21 +295,30 @@ class _Plan:
 
     def follows(self, step: int, positions: np.ndarray, goals: np.ndarray) -> bool:
         """Whether ``positions`` are the plan's cells at ``step`` and ``goals`` its goals."""
+        if self._next is not None and self._next[0] == step:
+            return _same_cells_kernel(self._next[1], positions, self.goals, goals)
         return _follows_kernel(self.flat, self.offsets, self.lengths, step, positions,
                                self.goals, goals)
 
     def actions(self, step: int, positions: np.ndarray, neighbors: np.ndarray) -> np.ndarray:
         """The action moving each agent from ``positions`` to its planned cell at ``step``
         (wait where that cell is not a neighbour)."""
-        out = np.empty(positions.shape[0], dtype=np.int64)
-        _actions_kernel(self.flat, self.offsets, self.lengths, step, positions, neighbors, out)
+        n = positions.shape[0]
+        out = np.empty(n, dtype=np.int64)
+        cells = np.empty(n, dtype=np.int32)
+        _actions_kernel(self.flat, self.offsets, self.lengths, step, positions, neighbors, out,
+                        cells)
+        self._next = (step, cells)
         return out
 
     def remaining_cost(self, step: int) -> int:
         return _remaining_cost_kernel(self.costs, step)
 
     def subset(self, rows: np.ndarray) -> _Plan:
-        return _Plan(self.flat, self.offsets[rows], self.lengths[rows], self.costs[rows])
+        plan = _Plan(self.flat, self.offsets[rows], self.lengths[rows], self.costs[rows])
+        if self._next is not None:
+            plan._next = (self._next[0], self._next[1][rows])
+        return plan
 
     def padded(self, step: int = 0) -> np.ndarray:
         """``(agents, T - step)`` cells from ``step`` on, padded with the goals."""
@@ -356,11 +367,21 @@ def _follows_kernel(flat, offsets, lengths, step, positions, plan_goals, goals):
 
 
 @nb.njit(cache=True, nogil=True)
-def _actions_kernel(flat, offsets, lengths, step, positions, neighbors, out):
-    """Column 0 of ``neighbors`` is the cell itself, so a target equal to the position (or not
-    adjacent to it) gives 0, wait."""
+def _same_cells_kernel(cells, positions, plan_goals, goals):
+    for i in range(cells.shape[0]):
+        if cells[i] != positions[i] or plan_goals[i] != goals[i]:
+            return False
+    return True
+
+
+@nb.njit(cache=True, nogil=True)
+def _actions_kernel(flat, offsets, lengths, step, positions, neighbors, out, cells):
+    """Actions into ``out`` and the planned cells at ``step`` into ``cells``. Column 0 of
+    ``neighbors`` is the cell itself, so a target equal to the position (or not adjacent to it)
+    gives 0, wait."""
     for i in range(lengths.shape[0]):
         target = flat[offsets[i] + min(step, lengths[i] - 1)]
+        cells[i] = target
         p = positions[i]
         action = 0
         for a in range(1, 5):
