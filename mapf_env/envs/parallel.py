@@ -423,8 +423,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             raise InvalidActionError(f"expected a dict from agent to action, found "
                                      f"{type(actions).__name__}")
         buf = self._actions[0]
-        buf[:] = 0
         if not actions:
+            buf[:] = 0
             return
         try:
             values = np.asarray(list(actions.values()))
@@ -439,6 +439,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         if unknown:
             raise InvalidActionError(f"expected actions for agents of possible_agents, found "
                                      f"unknown {sorted(map(str, unknown))[:5]}")
+        buf[:] = 0  # agents left out wait
         buf[np.fromiter(map(self._index.__getitem__, actions), dtype=np.int64,
                         count=len(actions))] = values
 

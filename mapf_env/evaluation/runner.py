@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
+import numba as nb
 import numpy as np
 
 from mapf_env.errors import MapfEnvError
@@ -86,6 +87,20 @@ def _goal_flags(env: Any, infos: dict[str, Any], agents: list[str], index: dict[
         for row, agent in enumerate(instance_agents(env, instance)):
             flags[index[agent]] = bool(instance.starts[row] == instance.goals[row])
         return flags
+
+
+@nb.njit(cache=True, nogil=True)
+def _track_arrivals(now, at_goal, arrival, t):
+    """``arrival[i] = t`` where agent ``i`` is on its goal ``now`` and was not; ``at_goal``
+    becomes ``now``; returns the number on their goals (one call instead of four numpy ops)."""
+    count = 0
+    for i in range(now.shape[0]):
+        if now[i]:
+            count += 1
+            if not at_goal[i]:
+                arrival[i] = t
+        at_goal[i] = now[i]
+    return count
 
 
 _AT_GOAL = operator.itemgetter("at_goal")
@@ -191,12 +206,10 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
         t = len(steps) + 1
         now = _goal_flags(env, infos, agents, index, at_goal)
         collisions, invalid = _counts(infos)
-        arrival[now & ~at_goal] = t
-        at_goal = now
+        on_goal = _track_arrivals(now, at_goal, arrival, t)
         info = getattr(policy, "last_info", None)
         step = StepRecord(step=t - 1, action_time_s=t1 - t0, env_step_time_s=t2 - t1,
-                          agents_at_goal=int(at_goal.sum()),
-                          collisions=collisions, invalid_actions=invalid)
+                          agents_at_goal=on_goal, collisions=collisions, invalid_actions=invalid)
         if info is not None:
             step.planner_called = info.planner_called
             step.planner_status = info.planner_status
