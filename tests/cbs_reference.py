@@ -275,3 +275,35 @@ def crossing_instances(draw, max_agents: int = 3):
                               if labels[c] == labels[s] and int(c) not in goals]
         goals.append(draw(st.sampled_from(choices)))
     return Instance(grid, np.array(starts), np.array(goals))
+
+
+@st.composite
+def corridor_instances(draw, max_agents: int = 3):
+    """Shelf-like maps (aisle rows joined by a few gaps, some aisle cells blocked) with starts
+    and goals mostly inside corridors: head-on meetings, agents starting inside a corridor and
+    goals inside a corridor that others must pass (corridor and corridor-target reasoning)."""
+    k = draw(st.integers(2, max_agents))
+    height = draw(st.sampled_from([3, 5] if k == 2 else [3]))
+    width = draw(st.integers(5, 8 if k == 2 else 6))
+    passable = np.zeros((height, width), dtype=bool)
+    passable[0::2, :] = True
+    for row in range(1, height, 2):
+        gaps = draw(st.lists(st.integers(0, width - 1), min_size=1, max_size=2, unique=True))
+        passable[row, gaps] = True
+    for row in range(0, height, 2):
+        blocked = draw(st.lists(st.integers(0, width - 1), max_size=1))
+        passable[row, blocked] = False
+    grid = GridMap.from_passable(passable)
+    free = [int(c) for c in grid.free_cells()]
+    degree = (grid.neighbors[:, 1:] >= 0).sum(axis=1)
+    inside = [c for c in free if degree[c] == 2]
+    labels = grid.components()
+    pool = st.sampled_from(inside) if len(inside) >= k else st.sampled_from(free)
+    cells = st.one_of(pool, pool, st.sampled_from(free))
+    starts = draw(st.lists(cells, min_size=k, max_size=k, unique=True))
+    goals: list[int] = []
+    for s in starts:
+        choices = [c for c in free if labels[c] == labels[s] and c not in goals]
+        preferred = [c for c in choices if degree[c] == 2] or choices
+        goals.append(draw(st.one_of(st.sampled_from(preferred), st.sampled_from(choices))))
+    return Instance(grid, np.array(starts), np.array(goals))

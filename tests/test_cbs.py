@@ -82,6 +82,7 @@ def _warm_up():
 
 
 ICBS = {"heuristic": "none", "target_reasoning": False, "corridor_reasoning": False,
+        "corridor_target_reasoning": False,
         "rectangle_reasoning": False, "disjoint_splitting": False}
 PLAIN = {**ICBS, "prioritize_conflicts": False, "bypass": False}
 

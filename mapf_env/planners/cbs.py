@@ -171,8 +171,8 @@ class CBS:
 
     def __init__(self, *, heuristic: str = "dg", prioritize_conflicts: bool = True,
                  bypass: bool = True, target_reasoning: bool = True,
-                 corridor_reasoning: bool = True, rectangle_reasoning: bool = True,
-                 disjoint_splitting: bool = True, symmetry: bool | None = None,
+                 corridor_reasoning: bool = True, corridor_target_reasoning: bool = True,
+                 rectangle_reasoning: bool = True, disjoint_splitting: bool = True, symmetry: bool | None = None,
                  max_nodes: int = 1_000_000, wdg_nodes: int = 64,
                  feasibility_states: int = 1 << 20) -> None:
         heuristic = str(heuristic).lower()
@@ -182,11 +182,13 @@ class CBS:
             raise PlannerError(f"expected max_nodes >= 1, found {max_nodes}")
         if symmetry is not None:
             target_reasoning = corridor_reasoning = rectangle_reasoning = bool(symmetry)
+            corridor_target_reasoning = bool(symmetry)
         self.heuristic = heuristic
         self.prioritize_conflicts = bool(prioritize_conflicts)
         self.bypass = bool(bypass)
         self.target_reasoning = bool(target_reasoning)
         self.corridor_reasoning = bool(corridor_reasoning)
+        self.corridor_target_reasoning = bool(corridor_target_reasoning)
         self.rectangle_reasoning = bool(rectangle_reasoning)
         self.disjoint_splitting = bool(disjoint_splitting)
         self.max_nodes = int(max_nodes)
@@ -201,6 +203,7 @@ class CBS:
             "bypass": self.bypass,
             "target_reasoning": self.target_reasoning,
             "corridor_reasoning": self.corridor_reasoning,
+            "corridor_target_reasoning": self.corridor_target_reasoning,
             "rectangle_reasoning": self.rectangle_reasoning,
             "disjoint_splitting": self.disjoint_splitting,
             "max_nodes": self.max_nodes,
@@ -251,14 +254,15 @@ class _Search:
         self.phase = {"root": 0.0, "low_level": 0.0, "conflicts": 0.0, "classify": 0.0,
                       "heuristic": 0.0, "reasoning": 0.0}
         self.counts = {"bypass": 0, "cardinal": 0, "semi_cardinal": 0, "non_cardinal": 0,
-                       "target": 0, "corridor": 0, "rectangle": 0, "reinserted": 0}
+                       "target": 0, "corridor": 0, "corridor_target": 0, "rectangle": 0, "reinserted": 0}
         self.heuristic = None
         if cbs.heuristic != "none":
             from mapf_env.planners.cbs_heuristics import make_heuristic
 
             self.heuristic = make_heuristic(cbs.heuristic, self)
         self.reasoner = None
-        if cbs.target_reasoning or cbs.corridor_reasoning or cbs.rectangle_reasoning:
+        if (cbs.target_reasoning or cbs.corridor_reasoning or cbs.corridor_target_reasoning
+                or cbs.rectangle_reasoning):
             from mapf_env.planners.cbs_reasoning import SymmetryReasoner
 
             self.reasoner = SymmetryReasoner(self)
