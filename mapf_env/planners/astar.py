@@ -182,7 +182,7 @@ def _next_entry(cons, slot_cell, slot_first, nxt, src: int, dst: int, t: int) ->
 
 @nb.njit(cache=True, nogil=True)
 def earliest_arrivals(neighbors, start: int, cons, slot_cell, slot_first, nxt,
-                      horizon: int) -> np.ndarray:
+                      horizon: int, stop_cells) -> np.ndarray:
     """Lower bounds on the earliest time the agent can be at each cell, up to ``horizon``
     (:data:`INF_TIME` beyond it).
 
@@ -190,11 +190,21 @@ def earliest_arrivals(neighbors, start: int, cons, slot_cell, slot_first, nxt,
     always wait where it is. Waiting being free makes arrival times monotone, so a label-setting
     (Dijkstra) sweep over cells gives the exact earliest arrivals of the relaxation, and every
     real path is a path of the relaxation.
+
+    ``stop_cells`` (int64, may be empty): the sweep ends once all of them are settled; every
+    cell not settled by then gets the time of the last settled cell, still a lower bound (the
+    sweep settles cells in order of time).
     """
     num_cells = neighbors.shape[0]
     first = np.full(num_cells, INF_TIME, dtype=np.int64)
     if _blocked(cons, slot_cell, slot_first, nxt, start, start, 0):
         return first
+    is_stop = np.zeros(num_cells, dtype=np.bool_)
+    remaining = 0
+    for c in stop_cells:
+        if not is_stop[c]:
+            is_stop[c] = True
+            remaining += 1
     done = np.zeros(num_cells, dtype=np.bool_)
     heap_t = np.empty(4 * num_cells + 4, dtype=np.int64)
     heap_c = np.empty(4 * num_cells + 4, dtype=np.int64)
@@ -223,6 +233,13 @@ def earliest_arrivals(neighbors, start: int, cons, slot_cell, slot_first, nxt,
         if done[u] or t > first[u]:
             continue
         done[u] = True
+        if is_stop[u]:
+            remaining -= 1
+            if remaining == 0:
+                for c in range(num_cells):
+                    if not done[c]:
+                        first[c] = min(first[c], t)
+                return first
         if t >= horizon:
             continue
         for a in range(1, neighbors.shape[1]):
@@ -573,6 +590,33 @@ def extract_path(nodes, node: int) -> np.ndarray:
 # ---------------------------------------------------------------------------------------------
 # Python driver
 # ---------------------------------------------------------------------------------------------
+@nb.njit(cache=True, nogil=True)
+def component_labels(neighbors, removed) -> np.ndarray:
+    """Connected-component label of every cell of the map without the ``removed`` cells
+    (bool mask); -1 for blocked and removed cells."""
+    num_cells = neighbors.shape[0]
+    labels = np.full(num_cells, -1, dtype=np.int32)
+    queue = np.empty(num_cells, dtype=np.int64)
+    label = 0
+    for seed in range(num_cells):
+        if labels[seed] >= 0 or removed[seed] or neighbors[seed, 0] < 0:
+            continue
+        labels[seed] = label
+        head, tail = 0, 1
+        queue[0] = seed
+        while head < tail:
+            u = queue[head]
+            head += 1
+            for a in range(1, neighbors.shape[1]):
+                v = neighbors[u, a]
+                if v >= 0 and labels[v] < 0 and not removed[v]:
+                    labels[v] = label
+                    queue[tail] = v
+                    tail += 1
+        label += 1
+    return labels
+
+
 def _has_permanent_block(rows: np.ndarray) -> bool:
     return bool(len(rows)) and bool(np.any((rows[:, 4] >= INF_TIME)
                                            & ((rows[:, 0] == VERTEX) | (rows[:, 0] == EDGE))))
@@ -626,6 +670,7 @@ class SpaceTimeAStar:
         self._hstamp = np.zeros(1 << 13, dtype=np.int32)
         self._meta = np.zeros(_META, dtype=np.int64)
         self._stamp = 0
+        self._labels: dict[frozenset, np.ndarray] = {}
 
     def plan(self, agent: int, rows: np.ndarray, table: OccupancyTable | None = None,
              deadline: Deadline | None = None, start: int | None = None) -> LowLevelResult:
@@ -641,8 +686,8 @@ class SpaceTimeAStar:
         index = index_constraints(rows, goal)
         slot_cell, slot_first, nxt, earliest, length_max, horizon, pos_cell = index
         horizon = max(int(horizon), table.max_time + 2)
-        if _has_permanent_block(rows) and not self.reachable(src, goal, rows,
-                                                             (slot_cell, slot_first, nxt)):
+        if (_has_permanent_block(rows) and not self._connected_without_closed(src, goal, rows)
+                and not self.reachable(src, goal, rows, (slot_cell, slot_first, nxt))):
             # cells closed forever cut the agent off: proving that by search would sweep the
             # whole space-time region up to the horizon
             self._meta[:] = 0
@@ -654,13 +699,34 @@ class SpaceTimeAStar:
         return LowLevelResult(status, path, int(self._meta[_GENERATED]),
                               int(self._meta[_EXPANDED]))
 
+    def _connected_without_closed(self, start: int, goal: int, rows: np.ndarray) -> bool:
+        """A sufficient condition for :meth:`reachable`: ``goal`` is connected to ``start`` in
+        the map without the cells that vertex rows close forever (every other row ends, and
+        can be waited out). Component labels are cached per set of closed cells."""
+        closed = rows[rows[:, 4] >= INF_TIME]
+        if np.any(closed[:, 0] == EDGE):
+            return False
+        cells = frozenset(closed[closed[:, 0] == VERTEX, 1].tolist())
+        if start in cells or goal in cells:
+            return False
+        labels = self._labels.get(cells)
+        if labels is None:
+            if len(self._labels) >= 256:
+                self._labels.clear()
+            removed = np.zeros(self.neighbors.shape[0], dtype=np.bool_)
+            removed[list(cells)] = True
+            labels = component_labels(self.neighbors, removed)
+            self._labels[cells] = labels
+        return bool(labels[start] >= 0 and labels[start] == labels[goal])
+
     def reachable(self, start: int, goal: int, rows: np.ndarray, index=None) -> bool:
         """Whether ``goal`` can be reached at all under the vertex and edge rows (a necessary
         condition for a path, decided by :func:`earliest_arrivals`)."""
         rows = np.ascontiguousarray(rows, dtype=np.int64).reshape(-1, 5)
         if index is None:
             index = index_constraints(rows, int(goal))[:3]
-        first = earliest_arrivals(self.neighbors, int(start), rows, *index, INF_TIME - 1)
+        first = earliest_arrivals(self.neighbors, int(start), rows, *index, INF_TIME - 1,
+                                  np.array([int(goal)], dtype=np.int64))
         return bool(first[int(goal)] < INF_TIME)
 
     def earliest_arrival(self, start: int, target: int, rows: np.ndarray, upper: int = INF_TIME,

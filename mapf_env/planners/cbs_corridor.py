@@ -137,13 +137,15 @@ class CorridorReasoner:
                 self._corridors[c] = found
         return self._corridors[cell]
 
-    def arrivals(self, view: _View, agent: int, cut: tuple[int, int] | None = None) -> np.ndarray:
-        """Lower bounds on the agent's earliest arrival at every cell, without the directed move
-        ``cut`` if given. Computed under the constraints of the agent's version node (a subset of
-        the node's own constraints, so still lower bounds) and cached per version."""
+    def arrivals(self, view: _View, agent: int, targets: tuple[int, ...],
+                 cut: tuple[int, int] | None = None) -> np.ndarray:
+        """Lower bounds on the agent's earliest arrival at every cell (exact for the relaxation
+        at ``targets``), without the directed move ``cut`` if given. Computed under the
+        constraints of the agent's version node (a subset of the node's own constraints, so
+        still lower bounds) and cached per version."""
         search = self.search
         version = view.version[agent]
-        key = (agent, version.serial, cut)
+        key = (agent, version.serial, cut, targets)
         found = self._arrivals.get(key)
         if found is None:
             if len(self._arrivals) >= ARRIVAL_CACHE:
@@ -156,7 +158,8 @@ class CorridorReasoner:
             rows = np.ascontiguousarray(rows, dtype=np.int64).reshape(-1, 5)
             slot_cell, slot_first, nxt, *_ = index_constraints(rows, -1)
             found = earliest_arrivals(self.neighbors, int(search.instance.starts[agent]), rows,
-                                      slot_cell, slot_first, nxt, INF_TIME - 1)
+                                      slot_cell, slot_first, nxt, INF_TIME - 1,
+                                      np.array(targets, dtype=np.int64))
             self._arrivals[key] = found
             search.counts["reasoning_searches"] = search.counts.get("reasoning_searches", 0) + 1
         return found
@@ -169,7 +172,7 @@ class CorridorReasoner:
         target = cells[end]
         if self.degree[target] <= 1:
             return INF_TIME  # a dead end: the only way in is from the corridor
-        return int(self.arrivals(view, agent, (inside, target))[target])
+        return int(self.arrivals(view, agent, (target,), (inside, target))[target])
 
     # -- entry point ------------------------------------------------------------------------
     def resolve(self, view: _View, node: _Node, kind: int, a1: int, a2: int, loc1: int,
@@ -217,7 +220,8 @@ class CorridorReasoner:
         if s_right >= 0 and s_left >= 0 and s_right > s_left:
             return None  # both start inside, already past each other
         c0, cl = corridor.cells[0], corridor.cells[-1]
-        e_right, e_left = self.arrivals(view, right), self.arrivals(view, left)
+        e_right = self.arrivals(view, right, (c0, cl))
+        e_left = self.arrivals(view, left, (c0, cl))
         b_right = max(int(e_left[c0]) + 1, int(e_right[c0])) + last  # right at c_L if left first
         b_left = max(int(e_right[cl]) + 1, int(e_left[cl])) + last
         t_right = _range_end(min(self._bypass(view, right, corridor, last), b_right))
@@ -253,7 +257,8 @@ class CorridorReasoner:
             return None  # o starts between g and X: it need not pass g
         cx, cz = corridor.cells[x], corridor.cells[z]
         j_x, j_z = abs(x - j), abs(z - j)
-        e_o, e_m = self.arrivals(view, o), self.arrivals(view, m)
+        e_o = self.arrivals(view, o, (cx, goal))
+        e_m = self.arrivals(view, m, (cx, cz, goal))
         bound = min(max(int(e_o[cx]) + 1, int(e_m[cx])) + j_x,
                     max(int(e_m[cz]) + j_z, int(e_o[goal]) + 1))
         s_m = corridor.inner(instance.starts[m])

@@ -161,7 +161,7 @@ class SymmetryReasoner:
         self.search.counts["reasoning_searches"] = self.search.counts.get("reasoning_searches", 0) + 1
         return earliest_arrivals(self.search.instance.grid.neighbors,
                                  int(self.search.instance.starts[agent]), rows, slot_cell,
-                                 slot_first, nxt, int(horizon))
+                                 slot_first, nxt, int(horizon), np.zeros(0, dtype=np.int64))
 
 
 class _RectangleGeometry:
