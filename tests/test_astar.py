@@ -178,3 +178,33 @@ def test_index_constraints__earliest_finish_and_horizon():
     assert pos_cell[20] == 4 and (pos_cell[:20] == -1).all()
     *_, earliest, _, _, _ = index_constraints(np.array([[VERTEX, 5, -1, 3, INF_TIME]]), 5)
     assert earliest == INF_TIME
+
+
+def test_component_labels__removed_cells_split_the_map():
+    from mapf_env.planners.astar import component_labels
+
+    grid = GridMap.from_ascii("""
+        .....
+        ..@..
+    """)
+    removed = np.zeros(grid.num_cells, dtype=bool)
+    labels = component_labels(grid.neighbors, removed)
+    assert labels[grid.cell_id(1, 2)] == -1 and len(set(labels.tolist()) - {-1}) == 1
+    removed[grid.cell_id(0, 2)] = True  # the only link between the two halves
+    labels = component_labels(grid.neighbors, removed)
+    assert labels[grid.cell_id(0, 0)] != labels[grid.cell_id(1, 4)]
+    assert labels[grid.cell_id(0, 0)] == labels[grid.cell_id(1, 1)] >= 0
+
+
+def test_earliest_arrivals__stopping_early_keeps_exact_targets_and_lower_bounds(warehouse_map):
+    from mapf_env.planners.astar import earliest_arrivals
+
+    start = int(warehouse_map.free_cells()[0])
+    rows = np.array([[VERTEX, int(warehouse_map.free_cells()[5]), -1, 0, 7]], dtype=np.int64)
+    index = index_constraints(rows, -1)[:3]
+    full = earliest_arrivals(warehouse_map.neighbors, start, rows, *index, INF_TIME - 1,
+                             np.zeros(0, dtype=np.int64))
+    targets = np.array(warehouse_map.free_cells()[[5, 40]], dtype=np.int64)
+    part = earliest_arrivals(warehouse_map.neighbors, start, rows, *index, INF_TIME - 1, targets)
+    assert np.array_equal(part[targets], full[targets])
+    assert np.all(part <= full) and np.any(part < full)  # stopped early, bounds stay below

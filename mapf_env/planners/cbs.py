@@ -34,7 +34,7 @@ larger unsolvable instances end at the time limit (``"timeout"``) or at ``max_no
 or when the CT runs out of nodes (possible with range constraints).
 
 Determinism: no step of the search is random; ``seed`` is accepted for the planner protocol and
-ignored. Ties are broken by node generation order.
+ignored. Ties are broken by node generation order (the newest node first).
 """
 
 from __future__ import annotations
@@ -308,8 +308,10 @@ class _Search:
 
     @staticmethod
     def _key(node: _Node) -> tuple[int, int, int, int]:
-        # CBSH2-RTC's order: lower f, then fewer conflicts, then lower h; then generation order
-        return (node.f, node.num_conflicts, node.h, node.serial)
+        # CBSH2-RTC's order: lower f, then fewer conflicts, then lower h; then the newest node:
+        # depth first on the plateaus of equal f (measured: slightly fewer CT nodes at N = 120,
+        # 150 than oldest first)
+        return (node.f, node.num_conflicts, node.h, -node.serial)
 
     def _push(self, node: _Node) -> None:
         heapq.heappush(self.open, (*self._key(node), node))
