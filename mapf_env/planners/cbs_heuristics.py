@@ -276,6 +276,7 @@ class WeightedDependencyGraphHeuristic(DependencyGraphHeuristic):
         sub_cbs = CBS(heuristic="none", prioritize_conflicts=True, bypass=True,
                       target_reasoning=parent.target_reasoning,
                       corridor_reasoning=parent.corridor_reasoning,
+                      corridor_target_reasoning=parent.corridor_target_reasoning,
                       rectangle_reasoning=parent.rectangle_reasoning,
                       max_nodes=parent.wdg_nodes, feasibility_states=0)
         rows = [search.agent_rows(view.version[a], a), search.agent_rows(view.version[b], b)]
