@@ -82,7 +82,8 @@ Infos
 -----
 ``at_goal`` (bool, after the step), ``collisions`` (int, 0 or 1, see rule 4), ``invalid_action``
 (bool), ``action_mask`` (int8 array of 5, read-only, for the agent's current cell; one array is
-shared by all agents whose cells allow the same moves). Every step returns fresh, mutable dicts (wrappers may add keys).
+shared by all agents whose cells allow the same moves). Every step returns fresh, mutable dicts
+(wrappers may add keys).
 
 Seeding
 -------
