@@ -252,9 +252,9 @@ class _Plan:
     __slots__ = ("flat", "offsets", "lengths", "costs", "goals", "_next")
 
     def __init__(self, flat: np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
-                 costs: np.ndarray) -> None:
+                 costs: np.ndarray, goals: np.ndarray) -> None:
         self.flat, self.offsets, self.lengths, self.costs = flat, offsets, lengths, costs
-        self.goals = flat[offsets + lengths - 1]
+        self.goals = goals  # each path's last cell
         # (step, cells) of the latest actions() call: the next follows() reads one short array
         # instead of gathering from the paths, which a planner call has just pushed out of cache
         self._next: tuple[int, np.ndarray] | None = None
@@ -283,7 +283,7 @@ class _Plan:
                                    if problem == 1 else ("end at its goal", instance.goals, -1))
             raise PlannerError(f"expected agent {agent}'s path to {label} "
                                f"{int(theirs[agent])}, found {int(paths[agent][cell])}")
-        return cls(flat, offsets, lengths, costs)
+        return cls(flat, offsets, lengths, costs, instance.goals)  # checked: the paths' ends
 
     @property
     def num_agents(self) -> int:
@@ -315,7 +315,8 @@ class _Plan:
         return _remaining_cost_kernel(self.costs, step)
 
     def subset(self, rows: np.ndarray) -> _Plan:
-        plan = _Plan(self.flat, self.offsets[rows], self.lengths[rows], self.costs[rows])
+        plan = _Plan(self.flat, self.offsets[rows], self.lengths[rows], self.costs[rows],
+                     self.goals[rows])
         if self._next is not None:
             plan._next = (self._next[0], self._next[1][rows])
         return plan
