@@ -73,7 +73,7 @@ def run_one(scenario: str, n: int, planner: str, variant: str, time_limit: float
 
 
 def parts(record) -> dict[str, float]:
-    """Sums (s) and per-step medians (ms) of the parts of one episode (module docstring)."""
+    """Sums (s), per-step medians (ms; the loop: its mean) of the parts of one episode."""
     steps = record.steps
     policy = [s.action_time_s - s.planner_wall_s for s in steps]
     env = [s.env_step_time_s for s in steps]
@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
           f"{args.repeats} episodes per row; load average {load[0]:.2f} {load[1]:.2f}; "
           f"{time.perf_counter() - t0:.0f} s in all\n")
     cols = ("scenario", "variant", "steps", "planner s", "wall s", "policy s", "env.step s",
-            "loop s", "planner ms/step", "policy ms/step", "env ms/step", "loop ms/step",
+            "loop s", "planner ms/step", "policy ms/step", "env ms/step", "loop ms/step (mean)",
             "overhead")
     print("| " + " | ".join(cols) + " |")
     print("|" + "|".join("---" for _ in cols) + "|")
