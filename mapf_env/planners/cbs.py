@@ -235,16 +235,20 @@ class _Search:
     """The state of one CBS call.
 
     ``base_rows`` (one ``(k, 5)`` array per agent) are constraints every node starts from: the
-    two-agent searches of the WDG heuristic inherit the main search's constraints this way.
+    two-agent searches of the WDG heuristic inherit the main search's constraints this way, and
+    pass the main search's paths as ``root_paths`` (shortest paths under ``base_rows``, so the
+    root needs no search).
     """
 
     def __init__(self, cbs: CBS, instance: Instance, deadline: Deadline, stats: PlannerStats,
-                 base_rows: list[np.ndarray] | None = None) -> None:
+                 base_rows: list[np.ndarray] | None = None,
+                 root_paths: list[np.ndarray] | None = None) -> None:
         self.cbs = cbs
         self.instance = instance
         self.deadline = deadline
         self.stats = stats
         self.base_rows = base_rows
+        self.root_paths = root_paths
         self.num_agents = instance.num_agents
         self.num_cells = instance.grid.num_cells
         self.ll = SpaceTimeAStar(instance)
@@ -322,6 +326,9 @@ class _Search:
         ll0 = self.phase["low_level"]
         paths: list[np.ndarray | None] = [None] * self.num_agents
         for a in range(self.num_agents):
+            if self.root_paths is not None:  # given: shortest paths under base_rows
+                paths[a] = self.root_paths[a]
+                continue
             rows = self.base_rows[a] if self.base_rows is not None else np.zeros((0, 5), np.int64)
             table = OccupancyTable.from_paths(paths, self.num_cells)
             path = self._plan(a, rows, table)

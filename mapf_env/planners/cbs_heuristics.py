@@ -282,7 +282,8 @@ class WeightedDependencyGraphHeuristic(DependencyGraphHeuristic):
         rows = [search.agent_rows(view.version[a], a), search.agent_rows(view.version[b], b)]
         sub = search.instance.subset([a, b])
         stats = PlannerStats(algorithm="cbs")
-        status, paths = _Search(sub_cbs, sub, search.deadline, stats, base_rows=rows).run()
+        status, paths = _Search(sub_cbs, sub, search.deadline, stats, base_rows=rows,
+                                root_paths=[view.paths[a], view.paths[b]]).run()
         self.sub_stats["calls"] += 1
         self.sub_stats["hl_generated"] += stats.hl_generated
         self.sub_stats["ll_calls"] += stats.ll_calls
