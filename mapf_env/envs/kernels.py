@@ -503,7 +503,7 @@ def info_keys_kernel(cell_pattern, positions, at_goal, collided, invalid, out):
     for i in range(positions.shape[1]):
         out[i] = (8 * cell_pattern[positions[0, i]] + 4 * at_goal[0, i] + 2 * collided[0, i]
                   + invalid[0, i])
-    return out
+    # nothing returned: boxing an array on the way out builds a new ndarray object (microseconds)
 
 
 @nb.njit(cache=True, nogil=True)

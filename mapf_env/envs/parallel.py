@@ -479,8 +479,9 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
 
     def _infos(self, idx: list[int] | None) -> dict[AgentID, dict[str, Any]]:
         w = self._world
-        keys = kernels.info_keys_kernel(self._info.cell_pattern, w.positions, w.at_goal,
-                                        w.collided, w.invalid, self._info_keys).tolist()
+        kernels.info_keys_kernel(self._info.cell_pattern, w.positions, w.at_goal, w.collided,
+                                 w.invalid, self._info_keys)
+        keys = self._info_keys.tolist()
         names = self.possible_agents
         if idx is not None:
             names = [names[i] for i in idx]
