@@ -328,3 +328,6 @@ def test_run_episode_real__observations_off_only_for_policies_that_do_not_need_t
         return {a: 0 for a in observations}
 
     run_episode(env, CallablePolicy(wait), seed=0)   # no needs_observations: observations on
+    env.unwrapped.build_observations = False         # as parallel_env(..., observations=False)
+    run_episode(env, CallablePolicy(wait), seed=0)   # turned on for the policy that needs them
+    assert env.unwrapped.build_observations is False

@@ -149,9 +149,11 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
         on_step: optional ``on_step(env, step_record)`` called after every ``env.step`` (outside
             the timed sections), e.g. to grab rendered frames.
 
-    A policy that declares ``needs_observations = False`` (an expert) runs with the env's
-    observation building off (``env.unwrapped.build_observations``, restored afterwards), so
-    ``env.step`` does only what such a policy uses; see :mod:`mapf_env.policies.base`.
+    The env builds observations exactly when the policy needs them: one that declares
+    ``needs_observations = False`` (an expert) runs with ``env.unwrapped.build_observations``
+    off, so ``env.step`` does only what such a policy uses, and any other policy with it on,
+    even in an env made with ``observations=False``; the setting is restored afterwards (see
+    :mod:`mapf_env.policies.base`).
 
     Returns:
         the :class:`EpisodeRecord`.
@@ -163,13 +165,14 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
 
 @contextlib.contextmanager
 def _observations_for(env: Any, policy: Any) -> Iterator[None]:
-    """Turn the env's observations off while ``policy`` (not needing them) runs in it."""
+    """Let the env build observations exactly when ``policy`` needs them, while it runs."""
     base = env.unwrapped
-    if needs_observations(policy) or not hasattr(base, "build_observations"):
+    wanted = needs_observations(policy)
+    if not hasattr(base, "build_observations") or base.build_observations == wanted:
         yield
         return
     previous = base.build_observations
-    base.build_observations = False
+    base.build_observations = wanted
     try:
         yield
     finally:

@@ -17,7 +17,8 @@ A policy may declare ``needs_observations = False`` (default True when absent): 
 the observations passed to ``act`` beyond their keys (an expert reads the state through
 ``env.unwrapped.instance()``). :func:`mapf_env.evaluation.run_episode` then turns the env's
 observation building off for the episode (``build_observations``, see
-:mod:`mapf_env.envs.parallel`), and ``act`` receives ``None`` for every agent's observation.
+:mod:`mapf_env.envs.parallel`), and ``act`` receives ``None`` for every agent's observation;
+for every other policy it makes sure they are built.
 
 ``reset(env)`` without a ``seed`` parameter is accepted too: :func:`reset_policy` calls whichever
 form the policy implements.
