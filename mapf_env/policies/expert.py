@@ -249,7 +249,7 @@ class _Plan:
     index ``cost`` on, so from step ``k`` the cost is ``max(cost - k, 0)``.
     """
 
-    __slots__ = ("flat", "offsets", "lengths", "costs", "goals", "_next")
+    __slots__ = ("flat", "offsets", "lengths", "costs", "goals", "_next", "_cost_at")
 
     def __init__(self, flat: np.ndarray, offsets: np.ndarray, lengths: np.ndarray,
                  costs: np.ndarray, goals: np.ndarray) -> None:
@@ -258,6 +258,7 @@ class _Plan:
         # (step, cells) of the latest actions() call: the next follows() reads one short array
         # instead of gathering from the paths, which a planner call has just pushed out of cache
         self._next: tuple[int, np.ndarray] | None = None
+        self._cost_at = (-1, 0)  # (step, remaining_cost(step)): asked for twice per step
 
     @classmethod
     def checked(cls, result: PlanResult, instance: Instance) -> _Plan:
@@ -312,7 +313,9 @@ class _Plan:
         return out
 
     def remaining_cost(self, step: int) -> int:
-        return _remaining_cost_kernel(self.costs, step)
+        if self._cost_at[0] != step:
+            self._cost_at = (step, _remaining_cost_kernel(self.costs, step))
+        return self._cost_at[1]
 
     def subset(self, rows: np.ndarray) -> _Plan:
         plan = _Plan(self.flat, self.offsets[rows], self.lengths[rows], self.costs[rows],
