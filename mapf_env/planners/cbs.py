@@ -15,11 +15,12 @@ Improvements (Boyarski et al. 2015, "ICBS"; Li et al. 2019/2021, "CBSH2-RTC"), e
 * low-level tie-breaking by a conflict-avoidance table of the other agents' paths (always on);
 * admissible high-level heuristics (``heuristic="cg" | "dg" | "wdg"``,
   :mod:`mapf_env.planners.cbs_heuristics`), evaluated lazily when a node is first popped;
-* symmetry reasoning (``target_reasoning``, ``corridor_reasoning``, ``rectangle_reasoning``,
-  :mod:`mapf_env.planners.cbs_reasoning`) and ``disjoint_splitting``: they only change the
+* symmetry reasoning (``target_reasoning``, ``corridor_reasoning``,
+  ``corridor_target_reasoning``, ``rectangle_reasoning``; :mod:`mapf_env.planners.cbs_reasoning`,
+  :mod:`mapf_env.planners.cbs_corridor`) and ``disjoint_splitting``: they only change the
   constraints of a conflict's two branches.
 
-The default configuration (the fastest measured one) is the DG heuristic with all three
+The default configuration (the fastest measured one) is the DG heuristic with all four
 symmetry-reasoning techniques and disjoint splitting; ``heuristic="none"`` with reasoning and
 disjoint splitting switched off is ICBS.
 
@@ -147,7 +148,8 @@ class CBS:
     """Optimal conflict-based search for sum of costs.
 
     The defaults are the fastest configuration measured on the warehouse benchmark (DG heuristic,
-    target, corridor and rectangle reasoning, disjoint splitting; see ``docs/planners.md``).
+    target, corridor, corridor-target and rectangle reasoning, disjoint splitting; see
+    ``docs/planners.md``).
     ``CBS(heuristic="none", symmetry=False, disjoint_splitting=False)`` is ICBS (prioritised
     conflicts and bypassing); with ``prioritize_conflicts=False, bypass=False`` too, plain CBS.
 
@@ -157,10 +159,13 @@ class CBS:
         prioritize_conflicts: split cardinal conflicts first (MDD classification, ICBS).
         bypass: adopt a child's equal-cost path with fewer conflicts (ICBS).
         target_reasoning: split target conflicts by the agent's path length (CBSH2-RTC).
-        corridor_reasoning: split corridor conflicts by range constraints.
+        corridor_reasoning: split head-on conflicts in a corridor by range constraints at its
+            ends (:mod:`mapf_env.planners.cbs_corridor`).
+        corridor_target_reasoning: split an agent passing another one's goal inside a corridor
+            by a length constraint at the first time the passing is possible.
         rectangle_reasoning: split rectangle conflicts by barrier constraints.
         disjoint_splitting: split with a positive and a negative constraint of one agent.
-        symmetry: shorthand that sets target, corridor and rectangle reasoning together.
+        symmetry: shorthand that sets the four reasoning options together.
         max_nodes: limit on generated CT nodes (status ``"node_limit"`` when reached).
         wdg_nodes: CT node budget of each two-agent search of the ``wdg`` heuristic.
         feasibility_states: largest joint configuration count of the exact solvability check
