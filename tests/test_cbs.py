@@ -217,8 +217,11 @@ def test_cbs__timeout_is_honoured(config):
     result = CBS(**({} if config == "default" else ICBS)).solve(inst, time_limit=0.5)
     elapsed = time.perf_counter() - t0
     assert result.status == "timeout"
-    assert 0.5 <= elapsed < 0.6
-    assert 0.5 <= result.stats.runtime_s < 0.6
+    # stops at the limit and never hangs; the bound is loose because CI machines are shared
+    # (a 1.3x overshoot showed up on a loaded 2-core run). How closely the limit is kept is a
+    # benchmark number (benchmarks/planners.py), not a unit-test assertion.
+    assert 0.5 <= elapsed < 1.5
+    assert 0.5 <= result.stats.runtime_s < 1.5
     check_result(inst, result)
     assert result.stats.lower_bound >= int(inst.shortest_path_lengths().sum())
 
