@@ -556,3 +556,21 @@ def test_make_policy__names_options_and_errors(tmp_path):
         make_policy("dijkstra-dreams")
     with pytest.raises(MapfEnvError, match="no such file"):
         make_policy(str(tmp_path / "missing.zip"))
+
+
+def test_random_policy__same_rollout_with_and_without_observation_windows(warehouse_map) -> None:
+    import mapf_env
+
+    assert RandomPolicy.needs_observations is False
+    records = []
+    for build in (True, False):
+        env = mapf_env.parallel_env(warehouse_map, None, num_agents=12, max_cycles=30)
+        policy = RandomPolicy()
+        policy.needs_observations = not build  # True: the evaluator builds the windows
+        records.append(run_episode(env, policy, seed=3))
+    with_windows, without = records
+    def trace(record):
+        return [(s.agents_at_goal, s.collisions, s.invalid_actions) for s in record.steps]
+
+    assert len(with_windows.steps) == 30 and trace(with_windows) == trace(without)
+    assert with_windows.sum_of_costs == without.sum_of_costs

@@ -25,7 +25,12 @@ class RandomPolicy:
             (and fresh OS entropy when that is None too).
         masked: draw only among allowed actions (see :func:`mapf_env.policies.base.action_masks`).
         name: label in records and plots.
+
+    It reads no observation windows (masks come from the infos or the env's positions), so it
+    declares ``needs_observations = False`` and the evaluator skips building them.
     """
+
+    needs_observations = False
 
     def __init__(self, seed: int | None = None, *, masked: bool = True,
                  name: str = "random") -> None:
