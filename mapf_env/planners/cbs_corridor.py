@@ -72,6 +72,12 @@ if TYPE_CHECKING:  # pragma: no cover
 ARRIVAL_CACHE = 4096
 
 
+def _arrives_by(path: np.ndarray, cell: int, t: int) -> bool:
+    """Whether the path (staying at its last cell forever) is at ``cell`` at some time in
+    ``[0, t]``: it breaks the range constraint ``cell`` during ``[0, t]``."""
+    return t >= 0 and bool(np.any(path[: t + 1] == cell))
+
+
 def _range_end(bound: int) -> int:
     """Last time of a range constraint that holds before ``bound`` (forever if unbounded)."""
     return INF_TIME if bound >= INF_TIME - 1 else bound - 1
@@ -224,15 +230,17 @@ class CorridorReasoner:
         e_left = self.arrivals(view, left, (c0, cl))
         b_right = max(int(e_left[c0]) + 1, int(e_right[c0])) + last  # right at c_L if left first
         b_left = max(int(e_right[cl]) + 1, int(e_left[cl])) + last
+        # the bypass bounds can only shorten the ranges: give up before computing them if
+        # even the longest ranges leave a current path valid
+        if not (_arrives_by(paths[right], cl, b_right - 1)
+                and _arrives_by(paths[left], c0, b_left - 1)):
+            return None
         t_right = _range_end(min(self._bypass(view, right, corridor, last), b_right))
         t_left = _range_end(min(self._bypass(view, left, corridor, 0), b_left))
-        if t_right < 0 or t_left < 0:
+        if not (_arrives_by(paths[right], cl, t_right) and _arrives_by(paths[left], c0, t_left)):
             return None
         b1 = (Constraint.vertex(right, cl, 0, t_right),)
         b2 = (Constraint.vertex(left, c0, 0, t_left),)
-        if not (path_violates(paths[right], agent_constraint_rows(b1, right))
-                and path_violates(paths[left], agent_constraint_rows(b2, left))):
-            return None
         return Conflict(CONFLICT_CORRIDOR, right, left, cl, c0, t, cardinality, b1, b2)
 
     # -- the corridor-target rule -----------------------------------------------------------

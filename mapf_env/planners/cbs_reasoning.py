@@ -92,21 +92,21 @@ class SymmetryReasoner:
 
     # -- rectangle reasoning --------------------------------------------------------------------
     def _candidates(self, path: np.ndarray, mdd, cell: int, t: int) -> tuple[list[int], list[int]]:
-        """Times before/after ``t`` where the agent's MDD is a single cell from which it moves to
-        (from) ``cell`` in Manhattan-optimal time: the corners its rectangle may use."""
+        """The earliest time before ``t`` and the latest after it (as lists of at most one)
+        where the agent's MDD is a single cell from which it moves to (from) ``cell`` in
+        Manhattan-optimal time: the corners its rectangle uses."""
         width = self.search.instance.grid.width
         r, c = divmod(cell, width)
-
-        def manhattan(x: int) -> int:
-            xr, xc = divmod(int(x), width)
-            return abs(xr - r) + abs(xc - c)
-
         last = len(path) - 1
-        starts = [ts for ts in range(min(t, last) + 1)
-                  if mdd.only(ts) == path[ts] and manhattan(path[ts]) == t - ts]
-        goals = [tg for tg in range(last, t - 1, -1)
-                 if mdd.only(tg) == path[tg] and manhattan(path[tg]) == tg - t]
-        return starts, goals
+        times = np.arange(last + 1)
+        manhattan = np.abs(path // width - r) + np.abs(path % width - c)
+        # the path moves straight at (from) the cell between ts and t (t and tg)
+        straight = np.flatnonzero(manhattan == np.abs(t - times))
+        first = next((ts for ts in straight[straight <= t].tolist() if mdd.only(ts) == path[ts]),
+                     None)
+        final = next((tg for tg in straight[straight >= t][::-1].tolist()
+                      if mdd.only(tg) == path[tg]), None)
+        return ([] if first is None else [first]), ([] if final is None else [final])
 
     def _rectangle(self, view: _View, node: _Node, a1: int, a2: int, cell: int, t: int,
                    cardinality: int) -> Conflict | None:
