@@ -117,7 +117,7 @@ class _Node:
 class _View:
     """A node's full state, rebuilt for expansion: every path, cost and MDD version node."""
 
-    __slots__ = ("node", "paths", "costs", "version", "table")
+    __slots__ = ("node", "paths", "costs", "version", "_table", "num_cells")
 
     def __init__(self, node: _Node, num_agents: int, num_cells: int) -> None:
         paths: list[np.ndarray | None] = [None] * num_agents
@@ -133,7 +133,16 @@ class _View:
         self.paths: list[np.ndarray] = paths  # type: ignore[assignment]
         self.costs = np.array([len(p) - 1 for p in paths], dtype=np.int64)
         self.version: list[_Node] = version  # type: ignore[assignment]
-        self.table = OccupancyTable.from_paths(paths, num_cells)
+        self.num_cells = num_cells
+        self._table: OccupancyTable | None = None
+
+    @property
+    def table(self) -> OccupancyTable:
+        """The occupancy table of all paths, built on first use: a node whose bound rises
+        when it is evaluated goes back to the open list without needing it."""
+        if self._table is None:
+            self._table = OccupancyTable.from_paths(self.paths, self.num_cells)
+        return self._table
 
 
 def _agents_at(table: OccupancyTable, cell: int) -> set[int]:
