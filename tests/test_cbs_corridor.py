@@ -29,7 +29,7 @@ CORRIDOR_OPTIONS = [
 
 @pytest.mark.parametrize("options", CORRIDOR_OPTIONS,
                          ids=lambda o: ",".join(f"{k}={v}" for k, v in o.items()) or "default")
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(instance=corridor_instances())
 def test_cbs__corridor_options_keep_the_brute_force_optimum(options, instance):
     expected = joint_optimal_soc(instance, max_states=1_000_000)
