@@ -21,6 +21,7 @@ class _TextBar:
         self.postfix = ""
         self._start = time.perf_counter()
         self._last = -float("inf")
+        self._printed: int | None = None   # the count of the last line written
 
     def update(self, n: int = 1) -> None:
         self.n += n
@@ -36,9 +37,13 @@ class _TextBar:
         count = f"{self.n}/{self.total}" if self.total is not None else str(self.n)
         tail = f" {self.postfix}" if self.postfix else ""
         print(f"{self.desc}: {count} [{now - self._start:.1f}s]{tail}", file=self.stream, flush=True)
+        self._printed = self.n
 
     def close(self) -> None:
-        pass
+        # a run that ends before ``total`` (an episode that finishes early) still reports where
+        # it stopped, not the count of the last periodic line
+        if self._printed is not None and self._printed != self.n:
+            self._print(time.perf_counter())
 
     def __enter__(self) -> _TextBar:
         return self
@@ -50,6 +55,9 @@ class _TextBar:
 class _NullBar(_TextBar):
     def update(self, n: int = 1) -> None:
         self.n += n
+
+    def close(self) -> None:
+        pass
 
 
 def progress_bar(total: int | None, desc: str = "", *, enabled: bool = True,
