@@ -61,16 +61,33 @@ def test_cli__run_expert_episode(policy, tmp_path, capsys):
     (record,) = read_json(out / "episode.json")
     assert record.success and record.num_agents == 10 and record.selection == "buckets 0"
     assert record.planner_calls == record.num_steps
-    assert policy in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert policy in text
+    assert _table_cell(text, "overhead") == f"{100 * record.overhead_fraction:.1f}%"
     assert (out / "runtime_over_steps.png").exists()
 
 
-def test_cli__run_random_with_replan_option(tmp_path):
+def _table_cell(text: str, column: str) -> str:
+    """The cell of ``column`` in the first data row of a printed episode table."""
+    lines = [line for line in text.splitlines() if line.strip()]
+    header = next(k for k, line in enumerate(lines) if line.startswith("policy"))
+    names = lines[header].split()
+    names[names.index("lower"):names.index("bound") + 1] = ["lower bound"]
+    for label in ("max", "mean", "wall"):
+        k = names.index(label)
+        names[k:k + 2] = [" ".join(names[k:k + 2])]
+    return lines[header + 2].split()[names.index(column)]
+
+
+def test_cli__run_random_with_replan_option(tmp_path, capsys):
     out = tmp_path / "random"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--policy", "random",
                  "--seed", "3", "--max-cycles", "12", "--out", str(out), "--no-progress"]) == 0
     (record,) = read_json(out / "episode.json")
     assert record.policy == "random" and record.num_steps == 12 and record.seed == 3
+    # no planner calls: there is no planner overhead to report (not "100.0%")
+    assert record.planner_calls == 0
+    assert _table_cell(capsys.readouterr().out, "overhead") == "-"
 
 
 def test_cli__run_on_deviation(tmp_path):

@@ -46,16 +46,24 @@ def episode_rows(records: Sequence[EpisodeRecord]) -> list[list[object]]:
             r.policy, r.scenario, r.num_agents, "yes" if r.success else ("aborted" if r.aborted else "no"),
             r.num_steps, r.sum_of_costs, r.lower_bound_soc, fmt_seconds(r.max_step_runtime_s),
             fmt_seconds(r.mean_step_runtime_s), r.planner_calls, r.planner_failures,
-            fmt_seconds(r.wall_time_s),
-            "-" if math.isnan(r.overhead_fraction) else f"{100 * r.overhead_fraction:.1f}%",
+            fmt_seconds(r.wall_time_s), _overhead_cell(r),
         ])
     return rows
+
+
+def _overhead_cell(record: EpisodeRecord) -> str:
+    """The overhead share, or ``"-"`` when it does not apply: without planner calls (a random
+    or learned policy) everything is "outside planner calls", and 100% would say nothing."""
+    if record.planner_calls == 0 or math.isnan(record.overhead_fraction):
+        return "-"
+    return f"{100 * record.overhead_fraction:.1f}%"
 
 
 def episode_table(records: Sequence[EpisodeRecord], *, markdown: bool = False) -> str:
     """One row per episode: success, steps, SOC, per-step planner runtime, overhead share.
 
     ``overhead`` is the share of the episode's wall time spent outside planner calls (building
-    instances, turning paths into actions, env steps).
+    instances, turning paths into actions, env steps); ``-`` for a policy that made no planner
+    call.
     """
     return format_table(EPISODE_HEADERS, episode_rows(records), markdown=markdown)

@@ -147,7 +147,8 @@ def thesis_rows(records: Sequence[EpisodeRecord], num_scenarios: int | None = No
         rs = [r for r in rs if not r.aborted.startswith(NOT_RUN)]
         solved = [r for r in rs if r.success]
         runtimes = np.concatenate([r.planner_runtimes() for r in rs] + [np.zeros(0)])
-        overheads = [r.overhead_fraction for r in rs if not math.isnan(r.overhead_fraction)]
+        overheads = [r.overhead_fraction for r in rs
+                     if r.planner_calls and not math.isnan(r.overhead_fraction)]
         rows.append([
             n, policy, f"{len(solved)}/{total}" + (f" ({not_run} not run)" if not_run > 0 else ""),
             fmt_seconds(float(runtimes.max()) if runtimes.size else math.nan),
