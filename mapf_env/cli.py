@@ -11,7 +11,8 @@
 
 Every command has ``--help``. Tables go to stdout, progress bars (tqdm when installed) and
 errors to stderr. Exit codes: 0 success, 1 a run finished but failed (e.g. download refused),
-2 bad arguments or input files.
+2 bad arguments or input files, or an optional dependency that the command needs is missing
+(the message names the extra to install).
 """
 
 from __future__ import annotations
@@ -26,6 +27,13 @@ from typing import Any
 from mapf_env.errors import MapfEnvError
 
 PROG = "mapf-env"
+
+# top-level modules of the optional extras (pyproject.toml), for "install the X extra" messages
+OPTIONAL_MODULES = {
+    "torch": "rl", "stable_baselines3": "rl", "sb3_contrib": "rl", "tqdm": "rl", "rich": "rl",
+    "matplotlib": "viz", "pygame": "viz", "PIL": "viz", "PySide6": "gui",
+    "tensorboard": "tensorboard",
+}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -343,6 +351,18 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _missing_dependency(exc: ImportError) -> str | None:
+    """A message for an optional dependency that is not installed, else None (a real bug)."""
+    root = (getattr(exc, "name", None) or "").partition(".")[0]
+    if root in OPTIONAL_MODULES:
+        extra = OPTIONAL_MODULES[root]
+        return (f"this command needs {root!r}, which is not installed; it comes with the "
+                f"{extra} extra: pip install 'mapf_env[{extra}]'")
+    if "pip install" in str(exc):   # our own modules say what to install (e.g. the plots)
+        return str(exc)
+    return None
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mapf-env``; returns the exit code."""
     parser = build_parser()
@@ -351,6 +371,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         return int(args.func(args) or 0)
     except MapfEnvError as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:
+        message = _missing_dependency(exc)
+        if message is None:
+            raise
+        print(f"{PROG}: error: {message}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:  # pragma: no cover - interactive
         print(f"{PROG}: interrupted", file=sys.stderr)

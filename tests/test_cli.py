@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import importlib.util
 import json
+import sys
 
 import pytest
 from conftest import data_file
@@ -10,10 +12,13 @@ from conftest import data_file
 from mapf_env.cli import build_parser, main
 from mapf_env.evaluation import read_csv, read_json
 
-HELP_COMMANDS = [[], ["demo"], ["run"], ["bench"], ["bench", "thesis"], ["download"]]
+HELP_COMMANDS = [[], ["demo"], ["run"], ["bench"], ["bench", "thesis"], ["download"], ["gui"],
+                 pytest.param(["train"], marks=pytest.mark.skipif(
+                     importlib.util.find_spec("torch") is None, reason="needs the rl extra"))]
 
 
-@pytest.mark.parametrize("command", HELP_COMMANDS, ids=lambda c: " ".join(c) or "top")
+@pytest.mark.parametrize("command", HELP_COMMANDS, ids=["top", "demo", "run", "bench",
+                                                   "bench thesis", "download", "gui", "train"])
 def test_cli__help_everywhere(command, capsys):
     with pytest.raises(SystemExit) as exc:
         main([*command, "--help"])
@@ -24,7 +29,7 @@ def test_cli__help_everywhere(command, capsys):
 
 def test_cli__parser_lists_all_commands():
     text = build_parser().format_help()
-    for name in ("demo", "run", "bench", "download"):
+    for name in ("demo", "run", "bench", "download", "gui"):
         assert name in text
 
 
@@ -109,18 +114,42 @@ def test_cli__bad_inputs_give_clear_errors(tmp_path, capsys):
         main(["bench", "thesis", "--agents", "ten"])
 
 
-def test_cli__model_policy_without_rl_module_is_a_clear_error(tmp_path, capsys):
+def test_cli__model_policy_without_rl_module_is_a_clear_error(monkeypatch, tmp_path, capsys):
     model = tmp_path / "model.zip"
     model.write_bytes(b"PK\x05\x06" + b"\x00" * 18)
-    code = main(["run", "--map", _map(), "--scen", _scen(), "--agents", "3",
-                 "--policy", str(model), "--out", str(tmp_path / "o"), "--no-progress"])
+    args = ["run", "--map", _map(), "--scen", _scen(), "--agents", "3",
+            "--policy", str(model), "--out", str(tmp_path / "o"), "--no-progress"]
+    with monkeypatch.context() as patch:
+        patch.setitem(sys.modules, "mapf_env.rl", None)   # as in an install without the rl extra
+        code = main(args)
+    assert code == 2 and "rl extra" in capsys.readouterr().err
+    if importlib.util.find_spec("torch") is not None:   # with it, an empty zip is still no model
+        assert main(args) != 0
+
+
+def test_cli__missing_optional_dependency_names_the_extra(monkeypatch, tmp_path, capsys):
+    pytest.importorskip("mapf_env.rl.cli")   # the train command exists (its parser needs no torch)
+    monkeypatch.setitem(sys.modules, "torch", None)   # as in an install without the rl extra
+    code = main(["train", "--algo", "ppo", "--steps", "8", "--out", str(tmp_path / "m.zip"),
+                 "--no-progress"])
     err = capsys.readouterr().err
-    try:
-        from mapf_env.rl import SB3Policy  # noqa: F401
-    except ImportError:
-        assert code == 2 and "rl extra" in err
-    else:  # the RL module exists: an empty zip is still not a model
-        assert code != 0
+    assert code == 2 and "Traceback" not in err
+    assert "'torch'" in err and "pip install 'mapf_env[rl]'" in err
+    monkeypatch.setitem(sys.modules, "matplotlib", None)   # without the viz extra: no charts
+    code = main(["run", "--map", _map(), "--scen", _scen(), "--agents", "3", "--policy", "random",
+                 "--max-cycles", "2", "--out", str(tmp_path / "r"), "--no-progress"])
+    assert code == 2 and "pip install 'mapf_env[viz]'" in capsys.readouterr().err
+
+
+def test_cli__unrelated_import_errors_are_not_hidden(monkeypatch):
+    import mapf_env.cli as cli
+
+    def broken(args):
+        raise ModuleNotFoundError("No module named 'mapf_env.nowhere'", name="mapf_env.nowhere")
+
+    monkeypatch.setattr(cli, "cmd_demo", broken)
+    with pytest.raises(ModuleNotFoundError):
+        cli.main(["demo"])
 
 
 def test_cli__render_gif(tmp_path, capsys):
