@@ -54,6 +54,11 @@ class EnvConfigError(MapfEnvError):
     """The environment was constructed with inconsistent or invalid arguments."""
 
 
+class RenderError(MapfEnvError):
+    """Rendering or animation export was given unusable input (frames of mixed shapes, an
+    unknown output format, positions outside the map, ...)."""
+
+
 class InvalidActionError(MapfEnvError):
     """``step`` received an action outside the action space, or for an unknown agent.
 
@@ -70,5 +75,6 @@ __all__ = [
     "MapFormatError",
     "MapfEnvError",
     "PlannerError",
+    "RenderError",
     "ScenarioError",
 ]

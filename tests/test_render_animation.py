@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from mapf_env.core.grid import GridMap
+from mapf_env.errors import MapfEnvError, RenderError
 from mapf_env.render import frame as basic
 from mapf_env.render import scene
 from mapf_env.render.animation import (
@@ -149,7 +150,7 @@ def test_text_mask_digits():
     mask = scene.text_mask("10", 2)
     assert mask.shape == (10, 14)
     assert mask[:, 6:8].sum() == 0  # the gap between the glyphs
-    with pytest.raises(ValueError, match="digits"):
+    with pytest.raises(RenderError, match="digits"):
         scene.text_mask("a")
 
 
@@ -173,9 +174,9 @@ def line_trajectory(grid: GridMap) -> Trajectory:
 
 
 def test_trajectory_validation(grid):
-    with pytest.raises(ValueError, match="one goal per robot"):
+    with pytest.raises(RenderError, match="one goal per robot"):
         Trajectory(grid, np.zeros((2, 3), np.int32), np.zeros(2, np.int32))
-    with pytest.raises(ValueError, match="cells in"):
+    with pytest.raises(RenderError, match="cells in"):
         Trajectory(grid, np.full((2, 1), 99), np.zeros(1))
     traj = line_trajectory(grid)
     assert traj.num_steps == 4 and traj.num_agents == 2 and traj.frame_count(10) == 41
@@ -241,7 +242,7 @@ def test_raw_frames_are_written_as_given(tmp_path):
     assert save_animation(frames, out) == 4
     n_frames, durations = gif_frames(out)
     assert n_frames == 4 and durations[0] == 500  # default 2 fps for raw frames
-    with pytest.raises(ValueError, match="one \\(H, W, 3\\) shape"):
+    with pytest.raises(RenderError, match="one \\(H, W, 3\\) shape"):
         save_animation(frames + [np.zeros((5, 8, 3), np.uint8)], tmp_path / "bad.gif")
 
 
@@ -249,12 +250,14 @@ def test_bad_sources_and_suffixes(grid, tmp_path):
     class Record:  # an EpisodeRecord carries statistics, not positions
         steps = [1, 2]
 
-    with pytest.raises(ValueError, match="record_episode"):
+    with pytest.raises(RenderError, match="record_episode"):
         save_animation(Record(), tmp_path / "r.gif")
-    with pytest.raises(ValueError, match=".gif or .mp4"):
+    with pytest.raises(RenderError, match=".gif or .mp4"):
         save_animation(line_trajectory(grid), tmp_path / "x.avi")
-    with pytest.raises(ValueError, match="substeps"):
+    with pytest.raises(RenderError, match="substeps"):
         save_animation(line_trajectory(grid), tmp_path / "x.gif", substeps=0)
+    # typed like every other input error of the package (and still a ValueError)
+    assert issubclass(RenderError, MapfEnvError) and issubclass(RenderError, ValueError)
 
 
 def test_objects_with_positions_become_trajectories(grid):
@@ -263,7 +266,7 @@ def test_objects_with_positions_become_trajectories(grid):
 
     traj = as_trajectory(Carrier(), grid=grid, goals=np.array([1, 2]))
     assert traj is not None and traj.num_steps == 1
-    with pytest.raises(ValueError, match="grid= and goals="):
+    with pytest.raises(RenderError, match="grid= and goals="):
         as_trajectory(Carrier())
 
 

@@ -8,6 +8,7 @@ import pytest
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
 from mapf_env.envs import parallel_env
+from mapf_env.errors import RenderError
 from mapf_env.render import HumanWindow, agent_color, draw_frame, render_ansi
 from mapf_env.render import frame as frame_mod
 
@@ -58,9 +59,9 @@ def test_draw_frame__headings_paths_selection():
     assert (sel == np.array(frame_mod.SELECTED_COLOR, np.uint8)).all(axis=2).sum() > 0
     ids = draw_frame(GRID, [0], [8], tile_size=TS, agent_ids=[3])
     assert _pixel(ids, 0, 0) == agent_color(3)
-    with pytest.raises(ValueError):
+    with pytest.raises(RenderError):
         draw_frame(GRID, [(5, 5)], None, tile_size=TS)
-    with pytest.raises(ValueError):
+    with pytest.raises(RenderError):
         draw_frame(GRID, [0], None, tile_size=TS, selected=2)
 
 
@@ -85,7 +86,7 @@ def test_window__headless_show_and_close():
     win.show(np.zeros((10, 10, 3), dtype=np.uint8))  # resizes
     win.close()
     assert not win.is_open
-    with pytest.raises(ValueError):
+    with pytest.raises(RenderError):
         win.show(np.zeros((4, 4), dtype=np.uint8))
 
 

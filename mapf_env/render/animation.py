@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.errors import RenderError
 from mapf_env.render.scene import (
     SceneRenderer,
     Window,
@@ -75,7 +76,7 @@ def iter_frames(trajectory: Trajectory, *, substeps: int = 10, tile_size: int | 
     """
     substeps = int(substeps)
     if substeps < 1:
-        raise ValueError(f"expected substeps >= 1, found {substeps}")
+        raise RenderError(f"expected substeps >= 1, found {substeps}")
     grid = trajectory.grid
     if renderer is None:
         renderer = SceneRenderer(grid, tile_size or default_tile_size(grid, window))
@@ -130,18 +131,18 @@ def _frames_from(source: Any, substeps: int, tile_size: int | None, window: Wind
         shape = source[0].shape
         for k, f in enumerate(source):
             if f.shape != shape or f.shape[2] != 3:
-                raise ValueError(f"expected frames of one (H, W, 3) shape {shape}, found "
+                raise RenderError(f"expected frames of one (H, W, 3) shape {shape}, found "
                                  f"{f.shape} at frame {k}")
         frames = [np.ascontiguousarray(f, dtype=np.uint8) for f in source]
         picks = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), 16)).astype(int))
         return frames, len(frames), False, [frames[k] for k in picks]
     steps = getattr(source, "steps", None)
     if steps is not None and not isinstance(source, Sequence):
-        raise ValueError(
+        raise RenderError(
             "expected positions to animate, found an episode record without them; record the "
             "episode with mapf_env.render.record_episode(env, policy) (or pass a TrajectoryLog's "
             "hooks to run_episode) and pass the trajectory")
-    raise ValueError("expected a Trajectory, a TrajectoryLog, or a non-empty sequence of "
+    raise RenderError("expected a Trajectory, a TrajectoryLog, or a non-empty sequence of "
                      f"(H, W, 3) uint8 frames, found {type(source).__name__}")
 
 
@@ -166,15 +167,16 @@ def save_animation(source: Any, path: str | os.PathLike, *, substeps: int = 10,
         hold_last_s: how long the final frame stays (GIF: extra duration; MP4: repeated frames).
 
     Raises:
-        ValueError: unknown suffix, bad source, bad frames.
+        RenderError: unknown suffix, bad source, bad frames (a MapfEnvError, so a
+            ValueError).
         AnimationDependencyError: ``.mp4`` without ffmpeg.
     """
     path = Path(path)
     suffix = path.suffix.lower()
     if int(substeps) < 1:
-        raise ValueError(f"expected substeps >= 1, found {substeps}")
+        raise RenderError(f"expected substeps >= 1, found {substeps}")
     if suffix not in SUFFIXES:
-        raise ValueError(f"expected an output file ending in {' or '.join(SUFFIXES)}, found "
+        raise RenderError(f"expected an output file ending in {' or '.join(SUFFIXES)}, found "
                          f"{path.name!r}")
     ffmpeg = _find_ffmpeg() if suffix == ".mp4" else None  # fail before rendering anything
     frames, count, interpolated, samples = _frames_from(source, substeps, tile_size, window,
@@ -182,7 +184,7 @@ def save_animation(source: Any, path: str | os.PathLike, *, substeps: int = 10,
     if fps is None:
         fps = 2.0 * substeps if interpolated else 2.0
     if not fps > 0:
-        raise ValueError(f"expected fps > 0, found {fps}")
+        raise RenderError(f"expected fps > 0, found {fps}")
     path.parent.mkdir(parents=True, exist_ok=True)
     if suffix == ".gif":
         _write_gif(frames, samples, path, fps, hold_last_s)

@@ -18,6 +18,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.errors import RenderError
 from mapf_env.render.colors import (
     AGENT_COLORS,
     BLOCKED_COLOR,
@@ -78,7 +79,7 @@ def draw_frame(grid: GridMap, positions: np.ndarray | Sequence | None,
     if goals is not None:
         _check_inside(grid, goals, "goals")
     if selected is not None and not 0 <= int(selected) < len(np.asarray(positions)):
-        raise ValueError(f"expected selected in 0..{len(np.asarray(positions)) - 1}, found {selected}")
+        raise RenderError(f"expected selected in 0..{len(np.asarray(positions)) - 1}, found {selected}")
     return renderer_for(grid, tile_size).render(
         positions, goals, headings=headings, paths=paths, selected=selected, numbers=False,
         colour_ids=agent_ids)
@@ -94,10 +95,10 @@ def _check_inside(grid: GridMap, cells: np.ndarray | Sequence, label: str) -> No
         inside = ((arr[:, 0] >= 0) & (arr[:, 0] < grid.height) & (arr[:, 1] >= 0)
                   & (arr[:, 1] < grid.width))
     else:
-        raise ValueError(f"expected {label} as flat cell ids (n,) or (row, col) pairs (n, 2), "
+        raise RenderError(f"expected {label} as flat cell ids (n,) or (row, col) pairs (n, 2), "
                          f"found shape {arr.shape}")
     if not inside.all():
-        raise ValueError(f"expected {label} inside the {grid.height}x{grid.width} map")
+        raise RenderError(f"expected {label} inside the {grid.height}x{grid.width} map")
 
 
 __all__ = [

@@ -32,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.errors import RenderError
 from mapf_env.render import colors as basic
 from mapf_env.types import Action
 
@@ -83,7 +84,7 @@ def text_mask(text: str, scale: int = 1) -> np.ndarray:
     glyphs = []
     for k, ch in enumerate(text):
         if ch not in _DIGITS:
-            raise ValueError(f"expected digits only, found {ch!r} in {text!r}")
+            raise RenderError(f"expected digits only, found {ch!r} in {text!r}")
         if k:
             glyphs.append(np.zeros((5, 1), dtype=bool))
         glyphs.append(np.array([c == "1" for c in _DIGITS[ch]], dtype=bool).reshape(5, 3))
@@ -228,7 +229,7 @@ def as_coords(grid: GridMap, positions: np.ndarray | Sequence) -> np.ndarray:
         return np.stack(np.divmod(cells, grid.width), axis=1).astype(np.float64)
     if arr.ndim == 2 and arr.shape[1] == 2:
         return arr.astype(np.float64)
-    raise ValueError(f"expected flat cell ids (n,) or (row, col) pairs (n, 2), found shape {arr.shape}")
+    raise RenderError(f"expected flat cell ids (n,) or (row, col) pairs (n, 2), found shape {arr.shape}")
 
 
 def interpolate(grid: GridMap, before: np.ndarray, after: np.ndarray, fraction: float) -> np.ndarray:
@@ -297,7 +298,7 @@ class SceneRenderer:
     def tile_size(self, value: int) -> None:
         value = int(value)
         if value < 1:
-            raise ValueError(f"expected a tile size >= 1 pixel, found {value}")
+            raise RenderError(f"expected a tile size >= 1 pixel, found {value}")
         if value != self._tile_size:
             self._tile_size = value
             self._background = None
@@ -381,7 +382,7 @@ class SceneRenderer:
         if goals is not None:
             goal_xy = as_coords(self.grid, goals) - origin
             if goal_xy.shape[0] != n:
-                raise ValueError(f"expected one goal per robot ({n}), found {goal_xy.shape[0]}")
+                raise RenderError(f"expected one goal per robot ({n}), found {goal_xy.shape[0]}")
             self._draw_goals(frame, sprites, goal_xy, selected)
         self._draw_robots(frame, sprites, coords, headings, selected, colour_ids)
         if numbers if numbers is not None else self.tile_size >= NUMBERS_MIN_TILE:
@@ -416,10 +417,10 @@ class SceneRenderer:
         heads = (np.zeros(n, np.intp) if headings is None
                  else np.asarray(headings, np.intp).reshape(-1))
         if heads.shape[0] != n:
-            raise ValueError(f"expected one heading per robot ({n}), found {heads.shape[0]}")
+            raise RenderError(f"expected one heading per robot ({n}), found {heads.shape[0]}")
         ids = np.arange(n) if colour_ids is None else np.asarray(colour_ids, np.int64).reshape(-1)
         if ids.shape[0] != n:
-            raise ValueError(f"expected one colour id per robot ({n}), found {ids.shape[0]}")
+            raise RenderError(f"expected one colour id per robot ({n}), found {ids.shape[0]}")
         colour_idx = ids[idx] % len(self.palette.robots)
         _stamp(frame, tops[idx], lefts[idx], sprites.robot_rgb[colour_idx, heads[idx]],
                sprites.robot_alpha[heads[idx]])

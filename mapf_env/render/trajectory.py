@@ -21,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.errors import RenderError
 
 
 @dataclass
@@ -70,15 +71,15 @@ class Trajectory:
             positions = positions[None, :]
         goals = np.asarray(self.goals, dtype=np.int32).reshape(-1)
         if positions.ndim != 2 or positions.shape[0] < 1:
-            raise ValueError(f"expected positions of shape (T+1, n), found {positions.shape}")
+            raise RenderError(f"expected positions of shape (T+1, n), found {positions.shape}")
         if positions.shape[1] != goals.shape[0]:
-            raise ValueError(f"expected one goal per robot ({positions.shape[1]}), found "
+            raise RenderError(f"expected one goal per robot ({positions.shape[1]}), found "
                              f"{goals.shape[0]}")
         cells = self.grid.num_cells
         if positions.size and (positions.min() < 0 or positions.max() >= cells):
-            raise ValueError(f"expected cells in 0..{cells - 1}, found positions outside")
+            raise RenderError(f"expected cells in 0..{cells - 1}, found positions outside")
         if self.plans is not None and len(self.plans) != positions.shape[0] - 1:
-            raise ValueError(f"expected one plan entry per step ({positions.shape[0] - 1}), "
+            raise RenderError(f"expected one plan entry per step ({positions.shape[0] - 1}), "
                              f"found {len(self.plans)}")
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "goals", goals)
@@ -199,7 +200,7 @@ def as_trajectory(source: Any, *, grid: GridMap | None = None,
         grid = grid if grid is not None else getattr(source, "grid", None)
         goals = goals if goals is not None else getattr(source, "goals", None)
         if grid is None or goals is None:
-            raise ValueError("expected grid= and goals= for a record that carries positions "
+            raise RenderError("expected grid= and goals= for a record that carries positions "
                              "but no map, found none")
         return Trajectory(grid, np.asarray(positions), np.asarray(goals))
     return None

@@ -14,6 +14,8 @@ import sys
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
+from mapf_env.errors import RenderError
+
 
 def _headless() -> bool:
     if not sys.platform.startswith("linux"):
@@ -55,7 +57,7 @@ class HumanWindow:
         """Display ``frame`` (``(H, W, 3)`` uint8) and process pending window events."""
         frame = np.asarray(frame)
         if frame.ndim != 3 or frame.shape[2] != 3 or frame.dtype != np.uint8:
-            raise ValueError(f"expected an (H, W, 3) uint8 frame, found {frame.shape} "
+            raise RenderError(f"expected an (H, W, 3) uint8 frame, found {frame.shape} "
                              f"{frame.dtype}")
         pg = self._pygame or _import_pygame()
         self._pygame = pg
