@@ -12,7 +12,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mapf_env.core.grid import GridMap
-from mapf_env.errors import MapFormatError, ScenarioError
+from mapf_env.errors import InstanceError, MapFormatError, ScenarioError
 from mapf_env.maps import (
     WarehouseSpec,
     builtin_map,
@@ -221,6 +221,12 @@ def test_octile_golden_no_corner_cutting():
         [math.sqrt(2), 0.0, math.sqrt(2)])
     split = GridMap.from_ascii(".@.")
     assert octile_lengths(split, [0], [2]).tolist() == [np.inf]
+    with pytest.raises(InstanceError, match=r"cell id in \[0, 3\), found 3"):
+        octile_distances(split, 3)
+    with pytest.raises(InstanceError, match="as many goals as starts"):
+        octile_lengths(split, [0, 2], [2])
+    with pytest.raises(InstanceError, match=r"goals as cell ids in \[0, 3\), found -1..2"):
+        octile_lengths(split, [0, 2], [2, -1])
 
 
 @settings(max_examples=50, deadline=None)

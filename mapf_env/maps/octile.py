@@ -19,6 +19,7 @@ import numba as nb
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.errors import InstanceError
 
 SQRT2 = math.sqrt(2.0)
 
@@ -190,7 +191,7 @@ def octile_astar_batch(neighbors8: np.ndarray, costs: np.ndarray, width: int, st
 def octile_distances(grid: GridMap, source: int) -> np.ndarray:
     """Octile distance table (float64, ``inf`` where unreachable) from flat cell ``source``."""
     if not 0 <= int(source) < grid.num_cells:
-        raise ValueError(f"expected a cell id in [0, {grid.num_cells}), found {source}")
+        raise InstanceError(f"expected a cell id in [0, {grid.num_cells}), found {source}")
     out = np.full(grid.num_cells, np.inf)
     if grid.is_passable(int(source)):  # like the BFS tables: nothing is reachable from a wall
         octile_dijkstra(octile_neighbors(grid), OCTILE_COSTS, int(source), out)
@@ -203,10 +204,10 @@ def octile_lengths(grid: GridMap, starts: np.ndarray, goals: np.ndarray,
     starts = np.ascontiguousarray(starts, dtype=np.int64).reshape(-1)
     goals = np.ascontiguousarray(goals, dtype=np.int64).reshape(-1)
     if starts.shape != goals.shape:
-        raise ValueError(f"expected as many goals as starts, found {goals.size} and {starts.size}")
+        raise InstanceError(f"expected as many goals as starts, found {goals.size} and {starts.size}")
     for label, cells in (("starts", starts), ("goals", goals)):
         if cells.size and (cells.min() < 0 or cells.max() >= grid.num_cells):
-            raise ValueError(f"expected {label} as cell ids in [0, {grid.num_cells}), found "
+            raise InstanceError(f"expected {label} as cell ids in [0, {grid.num_cells}), found "
                              f"{int(cells.min())}..{int(cells.max())}")
     table = octile_neighbors(grid) if neighbors8 is None else neighbors8
     out = np.empty(starts.shape[0], np.float64)
