@@ -5,8 +5,8 @@
         --scenarios random-32-32-10-random-1 --seeds 0 --max-cycles 20 --time-limit 10
 
 Every policy plays the same episodes through :func:`mapf_env.evaluation.evaluate` (same env,
-same seeds; with ``--sample`` each seed draws a different subset of the scenario's rows, the
-held-out instances of docs/rl.md). The table gives, per policy and agent count: success rate,
+same seeds; each seed draws a different subset of the scenario's rows, the held-out instances
+of docs/rl.md; ``--no-sample`` takes the first N rows of each file instead). The table gives, per policy and agent count: success rate,
 mean SOC over the episodes every policy solved and its ratio to PBS's, and the decision time
 per step (the policy's ``act`` wall time: a planner call for the experts, one batched forward
 pass for the learned policy). Charts: decision time per step over the steps of the first
@@ -23,8 +23,10 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from mapf_env.evaluation import evaluate, save_records
+import mapf_env
+from mapf_env.evaluation import evaluate, run_episode, save_records
 from mapf_env.evaluation.report import format_table
+from mapf_env.evaluation.thesis import warm_up
 from mapf_env.policies import ExpertPolicy
 from mapf_env.rl import SB3Policy
 
@@ -99,6 +101,17 @@ def _charts(records: list, stats: dict, policies: list[str], out: Path) -> list[
     return paths
 
 
+def _warm_up(map_: str, scen: str, learned: SB3Policy, planners: list[str]) -> None:
+    """Untimed: numba compiles (or loads its cache) and torch initialises on the first call,
+    which would otherwise be the largest "decision time" of the first episode."""
+    warm_up(planners, map_, scen)
+    env = mapf_env.parallel_env(map_, scen, num_agents=2, max_cycles=2)
+    try:
+        run_episode(env, learned, seed=0)
+    finally:
+        env.close()
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True, help="a model zip from mapf-env train")
@@ -106,7 +119,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--scenarios", default=",".join(HELD_OUT))
     parser.add_argument("--agents", default="16")
     parser.add_argument("--seeds", default="0,1,2,3,4",
-                        help="env seeds; with --sample each draws other scenario rows")
+                        help="env seeds; each draws other scenario rows (unless --no-sample)")
     parser.add_argument("--no-sample", dest="sample", action="store_false",
                         help="use the first N rows of each scenario (one instance per file)")
     parser.add_argument("--planners", default="pbs,cbs")
@@ -125,6 +138,7 @@ def main(argv: list[str] | None = None) -> None:
                for p in args.planners.split(",")]
     policies = [learned, *experts]
     names = [p.name for p in policies]
+    _warm_up(args.map, args.scenarios.split(",")[0], learned, args.planners.split(","))
     seeds = [int(s) for s in args.seeds.split(",")] if args.sample else [None]
     records = evaluate(args.map, args.scenarios.split(","),
                        agent_counts=[int(n) for n in args.agents.split(",")],

@@ -18,22 +18,28 @@ import mapf_env
 from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation import plots, run_episode, save_records, thesis_buckets
 from mapf_env.evaluation.report import episode_table
+from mapf_env.evaluation.thesis import warm_up
 from mapf_env.policies import ExpertPolicy
 
 
-def make_env(num_agents: int, max_cycles: int):
-    """The thesis's selection on even-1 when the file is available, else a generated scenario."""
+def setup(num_agents: int):
+    """(map, scenario, env options): the thesis's selection on even-1 when the file is
+    available, else the built-in warehouse with a generated scenario."""
     try:
         scen = mapf_env.load_scenario("warehouse-10-20-10-2-1-even-1")
-        return mapf_env.parallel_env("warehouse-10-20-10-2-1", scen, num_agents=num_agents,
-                                     buckets=thesis_buckets(num_agents), max_cycles=max_cycles)
+        return "warehouse-10-20-10-2-1", scen, {"buckets": thesis_buckets(num_agents)}
     except MapfEnvError:
         from mapf_env.maps.generators import warehouse
         from mapf_env.scenarios import generate
 
         grid = warehouse("10-20-10-2-1")
-        scen = generate(grid, num_agents, kind="even", seed=0)
-        return mapf_env.parallel_env(grid, scen, num_agents=num_agents, max_cycles=max_cycles)
+        return grid, generate(grid, num_agents, kind="even", seed=0), {}
+
+
+def make_env(num_agents: int, max_cycles: int):
+    map_, scen, options = setup(num_agents)
+    return mapf_env.parallel_env(map_, scen, num_agents=num_agents, max_cycles=max_cycles,
+                                 **options)
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -44,7 +50,10 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--out", type=Path, default=Path("run_expert_out"))
     args = parser.parse_args(argv)
 
-    env = make_env(args.agents, max_cycles=256)
+    map_, scen, options = setup(args.agents)
+    # numba compiles (or loads its cache) on the first call: keep that out of the timings below
+    warm_up([args.planner], map_, scen)
+    env = mapf_env.parallel_env(map_, scen, num_agents=args.agents, max_cycles=256, **options)
     policy = ExpertPolicy(args.planner, replan="every_step", time_limit=args.time_limit)
     record = run_episode(env, policy)
     env.close()
