@@ -185,16 +185,25 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="folder for records and charts (default: ./mapf_env_run)")
     p.add_argument("--render", choices=("gif", "mp4"), default=None,
                    help="also write an animation of the episode (needs the render module)")
+    p.add_argument("--no-warmup", action="store_true",
+                   help="skip the untimed warm-up of a planner policy (numba compilation or "
+                        "cache loading would then count in the first step's runtime)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
-def _animation_writer() -> Any:
+def _animation_writer(kind: str) -> Any:
     try:
         from mapf_env.render import save_animation
+        from mapf_env.render.animation import AnimationDependencyError, find_ffmpeg
     except ImportError as exc:
         raise MapfEnvError(
             "--render requires the render module (mapf_env.render.save_animation) and the viz "
             f"extra (pip install 'mapf_env[viz]'), which are not available here ({exc})") from exc
+    if kind == "mp4":   # before the episode, not after it
+        try:
+            find_ffmpeg()
+        except AnimationDependencyError as exc:
+            raise MapfEnvError(f"--render mp4: {exc}") from exc
     return save_animation
 
 
@@ -203,11 +212,15 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.policies import make_policy
+    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.policies import ExpertPolicy, make_policy
 
-    save_animation = _animation_writer() if args.render else None
+    save_animation = _animation_writer(args.render) if args.render else None
     policy = make_policy(args.policy, replan=args.replan, time_limit=args.time_limit,
                          switch=args.switch, seed=args.seed)
+    if isinstance(policy, ExpertPolicy) and not args.no_warmup:
+        # numba compilation / cache loading stays out of the recorded runtimes (as in demo)
+        warm_up([args.policy], args.map, args.scen)
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on

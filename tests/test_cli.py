@@ -171,6 +171,40 @@ def test_cli__render_gif(tmp_path, capsys):
         assert steps >= 1 and frames > 2 * steps + 1
 
 
+def test_cli__render_mp4_without_ffmpeg_fails_before_the_episode(monkeypatch, tmp_path, capsys):
+    from mapf_env.render import animation
+
+    def no_ffmpeg():
+        raise animation.AnimationDependencyError("expected ffmpeg for MP4 export, found none")
+
+    monkeypatch.setattr(animation, "find_ffmpeg", no_ffmpeg)
+    out = tmp_path / "mp4"
+    code = main(["run", "--map", "empty-8-8", "--agents", "2", "--render", "mp4",
+                 "--out", str(out), "--no-progress"])
+    assert code == 2 and "--render mp4: expected ffmpeg" in capsys.readouterr().err
+    assert not out.exists()   # refused up front, not after running the episode
+
+
+def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
+    from mapf_env.evaluation import thesis
+
+    calls = []
+    monkeypatch.setattr(thesis, "warm_up", lambda *args, **kw: calls.append(args))
+    base = ["run", "--map", "empty-8-8", "--agents", "2", "--max-cycles", "20", "--no-progress"]
+    assert main([*base, "--policy", "cbs:heuristic=wdg", "--out", str(tmp_path / "a")]) == 0
+    assert calls == [(["cbs:heuristic=wdg"], "empty-8-8", None)]
+    assert main([*base, "--policy", "pbs", "--no-warmup", "--out", str(tmp_path / "b")]) == 0
+    assert main([*base, "--policy", "random", "--out", str(tmp_path / "c")]) == 0
+    assert len(calls) == 1
+
+
+def test_cli__warm_up_on_a_map_smaller_than_its_default_sizes():
+    from mapf_env.core.grid import GridMap
+    from mapf_env.evaluation.thesis import warm_up
+
+    warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 5 and 30 agents fail
+
+
 def test_cli__bench_thesis_small(tmp_path, capsys):
     out = tmp_path / "thesis"
     code = main(["bench", "thesis", "--scen", "warehouse-10-20-10-2-1-even-1", "--agents", "10",

@@ -66,8 +66,10 @@ def warm_up(planners: Sequence[str], map: Any = THESIS_MAP, scenario: Any = THES
     for n, cycles in sizes:
         try:
             env = mapf_env.parallel_env(map, scenario, num_agents=n, max_cycles=cycles)
-        except MapfEnvError:   # a small scenario without that many agents: take all it has
-            env = mapf_env.parallel_env(map, scenario, num_agents=None, max_cycles=cycles)
+        except MapfEnvError:   # a small scenario without that many agents: take all it has;
+            # a small map without that many free cells (generated scenario): one agent
+            env = mapf_env.parallel_env(map, scenario, max_cycles=cycles,
+                                        num_agents=None if scenario is not None else 1)
         try:
             for name in planners:
                 run_episode(env, make_policy(name, time_limit=time_limit))

@@ -178,7 +178,7 @@ def save_animation(source: Any, path: str | os.PathLike, *, substeps: int = 10,
     if suffix not in SUFFIXES:
         raise RenderError(f"expected an output file ending in {' or '.join(SUFFIXES)}, found "
                          f"{path.name!r}")
-    ffmpeg = _find_ffmpeg() if suffix == ".mp4" else None  # fail before rendering anything
+    ffmpeg = find_ffmpeg() if suffix == ".mp4" else None  # fail before rendering anything
     frames, count, interpolated, samples = _frames_from(source, substeps, tile_size, window,
                                                         paths, selected, grid, goals)
     if fps is None:
@@ -242,8 +242,12 @@ def _palette(samples: list[np.ndarray]):
 
 
 # -- MP4 ------------------------------------------------------------------------------------------
-def _find_ffmpeg() -> str:
-    """Path of an ffmpeg executable (imageio-ffmpeg, matplotlib's setting, PATH)."""
+def find_ffmpeg() -> str:
+    """Path of an ffmpeg executable (imageio-ffmpeg, matplotlib's setting, PATH).
+
+    Raises:
+        AnimationDependencyError: none is installed (the message says what to install).
+    """
     try:
         import imageio_ffmpeg
 
@@ -300,4 +304,5 @@ def _write_mp4(frames: Iterable[np.ndarray], path: Path, fps: float, hold_last_s
         raise RuntimeError(f"ffmpeg failed writing {path}: {err.strip() or 'no message'}")
 
 
-__all__ = ["AnimationDependencyError", "default_tile_size", "iter_frames", "save_animation"]
+__all__ = ["AnimationDependencyError", "default_tile_size", "find_ffmpeg", "iter_frames",
+           "save_animation"]
