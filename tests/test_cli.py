@@ -198,11 +198,21 @@ def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
     assert len(calls) == 1
 
 
-def test_cli__warm_up_on_a_map_smaller_than_its_default_sizes():
+def test_cli__warm_up_on_a_map_smaller_than_its_default_sizes(monkeypatch):
+    import mapf_env
     from mapf_env.core.grid import GridMap
     from mapf_env.evaluation.thesis import warm_up
 
-    warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 5 and 30 agents fail
+    sizes, make = [], mapf_env.parallel_env
+
+    def recording(*args, **kwargs):
+        env = make(*args, **kwargs)
+        sizes.append(len(env.possible_agents))
+        return env
+
+    monkeypatch.setattr(mapf_env, "parallel_env", recording)
+    warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 30 agents do not fit
+    assert sizes == [5, 1]
 
 
 def test_cli__bench_thesis_small(tmp_path, capsys):
