@@ -45,6 +45,8 @@ def test_examples__compare_planners(tmp_path, capsys):
 @pytest.mark.parametrize("name", ["run_expert", "compare_planners", "random_env", "train_ppo",
                                   "imitate_pbs", "compare_learned_vs_experts"])
 def test_examples__have_docstring_usage(name):
+    if name in ("train_ppo", "imitate_pbs", "compare_learned_vs_experts"):
+        pytest.importorskip("torch")   # the rl extra
     module = load_example(name)
     assert "python examples/" in module.__doc__
 
