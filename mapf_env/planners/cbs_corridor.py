@@ -68,8 +68,9 @@ from mapf_env.planners.constraints import (
 if TYPE_CHECKING:  # pragma: no cover
     from mapf_env.planners.cbs import _Node, _Search, _View
 
-#: Lower-bound arrays kept per (agent, constraint version, cut edge).
-ARRIVAL_CACHE = 4096
+#: Lower-bound arrays kept per (agent, constraint version, cut move, target cells); int32, so
+#: at most 4 bytes x cells x this many (40 MB on the 10k-cell warehouse).
+ARRIVAL_CACHE = 1024
 
 
 def _arrives_by(path: np.ndarray, cell: int, t: int) -> bool:
@@ -165,7 +166,7 @@ class CorridorReasoner:
             slot_cell, slot_first, nxt, *_ = index_constraints(rows, -1)
             found = earliest_arrivals(self.neighbors, int(search.instance.starts[agent]), rows,
                                       slot_cell, slot_first, nxt, INF_TIME - 1,
-                                      np.array(targets, dtype=np.int64))
+                                      np.array(targets, dtype=np.int64)).astype(np.int32)
             self._arrivals[key] = found
             search.counts["reasoning_searches"] = search.counts.get("reasoning_searches", 0) + 1
         return found
