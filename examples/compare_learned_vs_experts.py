@@ -115,21 +115,30 @@ def _warm_up(map_: str, scen: str, learned: SB3Policy, planners: list[str]) -> N
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--model", required=True, help="a model zip from mapf-env train")
-    parser.add_argument("--map", default="random-32-32-10")
-    parser.add_argument("--scenarios", default=",".join(HELD_OUT))
-    parser.add_argument("--agents", default="16")
+    parser.add_argument("--map", default="random-32-32-10",
+                        help="map path or name (default: %(default)s)")
+    parser.add_argument("--scenarios", default=",".join(HELD_OUT),
+                        help="comma-separated held-out scenario files or names (default: the six "
+                             "MovingAI files of random-32-32-10)")
+    parser.add_argument("--agents", default="16",
+                        help="comma-separated agent counts (default: %(default)s)")
     parser.add_argument("--seeds", default="0,1,2,3,4",
                         help="env seeds; each draws other scenario rows (unless --no-sample)")
     parser.add_argument("--no-sample", dest="sample", action="store_false",
                         help="use the first N rows of each scenario (one instance per file)")
-    parser.add_argument("--planners", default="pbs,cbs")
-    parser.add_argument("--time-limit", type=float, default=10.0, help="seconds per plan")
+    parser.add_argument("--planners", default="pbs,cbs",
+                        help="comma-separated expert planners (default: %(default)s)")
+    parser.add_argument("--time-limit", type=float, default=10.0,
+                        help="seconds per plan (default: %(default)s)")
     parser.add_argument("--replan", default="every_step", choices=["every_step", "on_deviation"],
                         help="experts plan afresh every step (default, the thesis) or only "
                              "when the state leaves the plan")
-    parser.add_argument("--max-cycles", type=int, default=256)
-    parser.add_argument("--temperature", type=float, default=1.0)
-    parser.add_argument("--out", type=Path, default=Path("compare_learned_out"))
+    parser.add_argument("--max-cycles", type=int, default=256,
+                        help="episode limit (default: %(default)s)")
+    parser.add_argument("--temperature", type=float, default=1.0,
+                        help="sampling temperature of the learned policy (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("compare_learned_out"),
+                        help="folder for the table, records and charts (default: %(default)s)")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(1)

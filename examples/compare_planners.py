@@ -21,11 +21,16 @@ from mapf_env.policies import ExpertPolicy
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", default="10,30", help="comma-separated robot counts")
-    parser.add_argument("--planners", default="pbs,cbs", help="comma-separated planner names")
-    parser.add_argument("--scenarios", type=int, default=2, help="how many of even-1..5")
-    parser.add_argument("--time-limit", type=float, default=60.0)
-    parser.add_argument("--out", type=Path, default=Path("compare_planners_out"))
+    parser.add_argument("--agents", default="10,30",
+                        help="comma-separated robot counts (default: %(default)s)")
+    parser.add_argument("--planners", default="pbs,cbs",
+                        help="comma-separated planner names (default: %(default)s)")
+    parser.add_argument("--scenarios", type=int, default=2,
+                        help="how many of even-1..5 (default: %(default)s)")
+    parser.add_argument("--time-limit", type=float, default=60.0,
+                        help="seconds per planner call (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("compare_planners_out"),
+                        help="folder for records and charts (default: %(default)s)")
     args = parser.parse_args(argv)
 
     counts = [int(n) for n in args.agents.split(",")]

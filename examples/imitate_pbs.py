@@ -28,14 +28,25 @@ from mapf_env.scenarios import generate
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--map", default="empty-16-16")
-    parser.add_argument("--agents", type=int, default=8)
-    parser.add_argument("--demo-steps", type=int, default=30_000)
-    parser.add_argument("--bc-epochs", type=int, default=3)
-    parser.add_argument("--dagger-rounds", type=int, default=2)
-    parser.add_argument("--dataset", type=Path, default=Path("pbs_demos.npz"))
-    parser.add_argument("--out", type=Path, default=Path("bc_model.zip"))
-    parser.add_argument("--test-instances", type=int, default=20)
+    parser.add_argument("--map", default="empty-16-16",
+                        help="map path or name (default: %(default)s)")
+    parser.add_argument("--agents", type=int, default=8,
+                        help="agents per episode (default: %(default)s)")
+    parser.add_argument("--demo-steps", type=int, default=30_000,
+                        help="agent-steps of PBS demonstrations to record (default: %(default)s)")
+    parser.add_argument("--bc-epochs", type=int, default=3,
+                        help="behaviour-cloning epochs (default: %(default)s)")
+    parser.add_argument("--dagger-rounds", type=int, default=2,
+                        help="DAgger rounds after cloning, the learner drives and PBS labels "
+                             "(default: %(default)s)")
+    parser.add_argument("--dataset", type=Path, default=Path("pbs_demos.npz"),
+                        help="demonstrations .npz: loaded when it exists, else recorded "
+                             "(default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("bc_model.zip"),
+                        help="model zip (default: %(default)s)")
+    parser.add_argument("--test-instances", type=int, default=20,
+                        help="generated instances for the comparison with PBS "
+                             "(default: %(default)s)")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(1)

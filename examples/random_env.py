@@ -23,10 +23,14 @@ def main(argv: list[str] | None = None) -> dict[str, float]:
     parser.add_argument("--map", default="warehouse-10-20-10-2-1",
                         help="a .map file or a map name (default: the built-in warehouse)")
     parser.add_argument("--scen", default=None, help="a .scen file; default: generated per seed")
-    parser.add_argument("--agents", type=int, default=50)
-    parser.add_argument("--steps", type=int, default=64, help="max_cycles of the episode")
-    parser.add_argument("--seed", type=int, default=0)
-    parser.add_argument("--render", choices=["ansi", "rgb_array"], default=None)
+    parser.add_argument("--agents", type=int, default=50,
+                        help="number of agents (default: %(default)s)")
+    parser.add_argument("--steps", type=int, default=64,
+                        help="max_cycles of the episode (default: %(default)s)")
+    parser.add_argument("--seed", type=int, default=0,
+                        help="reset and action seed (default: %(default)s)")
+    parser.add_argument("--render", choices=["ansi", "rgb_array"], default=None,
+                        help="print the map every step (ansi) or report the last frame")
     args = parser.parse_args(argv)
 
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents,

@@ -44,10 +44,13 @@ def make_env(num_agents: int, max_cycles: int):
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--agents", type=int, default=30)
-    parser.add_argument("--planner", default="pbs", help="pbs, cbs or pp")
-    parser.add_argument("--time-limit", type=float, default=60.0)
-    parser.add_argument("--out", type=Path, default=Path("run_expert_out"))
+    parser.add_argument("--agents", type=int, default=30,
+                        help="number of robots (default: %(default)s)")
+    parser.add_argument("--planner", default="pbs", help="pbs, cbs or pp (default: %(default)s)")
+    parser.add_argument("--time-limit", type=float, default=60.0,
+                        help="seconds per planner call (default: %(default)s)")
+    parser.add_argument("--out", type=Path, default=Path("run_expert_out"),
+                        help="folder for records and charts (default: %(default)s)")
     args = parser.parse_args(argv)
 
     map_, scen, options = setup(args.agents)

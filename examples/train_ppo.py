@@ -23,12 +23,16 @@ from mapf_env.rl import SB3Policy, default_policy_kwargs, make_vec_env
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--map", default="empty-8-8")
-    parser.add_argument("--agents", type=int, default=4)
-    parser.add_argument("--envs", type=int, default=8)
-    parser.add_argument("--steps", type=int, default=40_000)
+    parser.add_argument("--map", default="empty-8-8",
+                        help="map path or name (default: %(default)s)")
+    parser.add_argument("--agents", type=int, default=4,
+                        help="agents per env (default: %(default)s)")
+    parser.add_argument("--envs", type=int, default=8, help="batched envs (default: %(default)s)")
+    parser.add_argument("--steps", type=int, default=40_000,
+                        help="PPO budget in agent-steps (default: %(default)s)")
     parser.add_argument("--maskable", action="store_true", help="sb3-contrib MaskablePPO")
-    parser.add_argument("--out", type=Path, default=Path("ppo_model.zip"))
+    parser.add_argument("--out", type=Path, default=Path("ppo_model.zip"),
+                        help="model zip (default: %(default)s)")
     args = parser.parse_args(argv)
 
     torch.set_num_threads(1)
