@@ -262,3 +262,19 @@ def test_cli__planner_spec_switch_and_first_n_protocol(tmp_path):
                  "--no-progress"]) == 0
     (record,) = read_json(bench / "thesis.json")
     assert record.selection == "first-n" and record.num_agents == 5 and record.success
+
+
+def test_cli__train_summary_is_strict_json_without_nan():
+    pytest.importorskip("mapf_env.rl.cli")
+    from mapf_env.rl.cli import _json_safe
+
+    summary = {"held_out": {"success_rate": 0.0, "mean_soc_solved": float("nan")},
+               "dagger": [{"loss": float("inf")}, {"loss": 1.5}], "timesteps": 8}
+    text = json.dumps(_json_safe(summary))
+
+    def refuse(name):
+        raise ValueError(name)
+
+    decoded = json.loads(text, parse_constant=refuse)  # NaN / Infinity would be refused
+    assert decoded == {"held_out": {"success_rate": 0.0, "mean_soc_solved": None},
+                       "dagger": [{"loss": None}, {"loss": 1.5}], "timesteps": 8}

@@ -66,7 +66,9 @@ def test_remove__agent_leaves_and_frees_its_cell():
     assert obs["agent_1"][1].sum() == 0  # the removed agent is not seen
     with pytest.raises(InvalidActionError):
         env.step({"agent_1": 9})
-    env.step({"agent_0": 4, "agent_1": 0})  # actions for removed agents are ignored
+    before = env.positions.copy()
+    obs, rew, _, _, _ = env.step({"agent_0": 4, "agent_1": 0})  # removed agent: ignored
+    assert set(obs) == set(rew) == {"agent_1"} and env.positions.tolist() == before.tolist()
 
 
 def test_remove__agent_starting_on_goal_is_removed_after_step_one():
@@ -76,6 +78,44 @@ def test_remove__agent_starting_on_goal_is_removed_after_step_one():
     assert term == {"agent_0": True, "agent_1": False} and rew["agent_0"] == 0.0
     _, _, term, _, _ = env.step({"agent_1": 2})
     assert term == {"agent_1": True} and env.agents == []
+
+
+def test_remove__agent_starting_on_goal_stays_when_it_moves_away_in_step_one():
+    env, *_ = _env([(0, 0), (0, 4)], [(0, 0), (2, 4)], on_goal="remove")
+    _, _, term, _, infos = env.step({"agent_0": 4, "agent_1": 2})
+    assert term == {"agent_0": False, "agent_1": False} and not infos["agent_0"]["at_goal"]
+    assert "agent_0" in env.agents and env.positions[0] == CORRIDOR.cell_id(0, 1)
+
+
+def test_stay__termination_wins_over_truncation_in_the_same_step():
+    env, *_ = _env([(0, 0)], [(0, 1)], max_cycles=1)
+    _, _, term, trunc, _ = env.step({"agent_0": 4})
+    assert term == {"agent_0": True} and trunc == {"agent_0": False} and env.agents == []
+
+
+def test_infos__action_mask_shared_by_agents_with_the_same_moves_and_read_only():
+    # (0, 1) and (0, 2) both allow wait, left, right only; (0, 0) allows wait, down, right
+    env, _, infos = _env([(0, 1), (0, 2), (0, 0)], [(0, 1), (0, 2), (0, 0)])
+    m0, m1, m2 = (infos[f"agent_{i}"]["action_mask"] for i in range(3))
+    assert m0 is m1 and m0 is not m2
+    assert m0.tolist() == [1, 0, 0, 1, 1] and m2.tolist() == [1, 0, 1, 0, 1]
+    with pytest.raises(ValueError):
+        m0[0] = 0
+
+
+def test_reset__unknown_option_keys_are_ignored():
+    env = parallel_env(CORRIDOR, None, num_agents=2)
+    first, _ = env.reset(seed=5)
+    again, _ = env.reset(seed=5, options={"not_an_option": 1})
+    assert all(np.array_equal(first[a], again[a]) for a in first)
+
+
+def test_max_cycles__setter_rejects_bad_values_with_the_config_error():
+    env = parallel_env(CORRIDOR, None, num_agents=1)
+    with pytest.raises(EnvConfigError, match="max_cycles"):
+        env.max_cycles = 0
+    env.max_cycles = 7
+    assert env.max_cycles == 7
 
 
 def test_remove__truncation_of_the_rest():

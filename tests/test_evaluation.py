@@ -254,7 +254,7 @@ def test_run_episode_real__costs_match_an_independent_reference(policy_name, war
     if policy_name == "pbs":
         assert record.success
     else:
-        assert sum(s.collisions for s in record.steps) >= 0 and not record.success
+        assert record.truncated and record.num_steps == 40 and not record.success
 
 
 def test_evaluate_real__grid_of_runs_and_skip_after_failure(warehouse_map, data_dir, tmp_path):

@@ -158,6 +158,20 @@ def test_expert__rejects_bad_arguments():
         ExpertPolicy(planner, time_limit=0)
     with pytest.raises(PlannerError, match="planner name"):
         ExpertPolicy("no-such-planner")
+
+
+def test_unknown_planner_option_is_a_planner_error_naming_it():
+    from mapf_env.planners import make_planner
+    from mapf_env.policies import make_policy
+
+    with pytest.raises(PlannerError, match=r"found \['heuristc'\]") as err:
+        make_planner("cbs", heuristc="wdg")
+    assert "'heuristic'" in str(err.value)  # the accepted ones are listed
+    with pytest.raises(PlannerError, match=r"found \['foo'\]"):
+        ExpertPolicy("pbs", foo=1)
+    with pytest.raises(PlannerError, match=r"found \['order'\]"):
+        make_policy("pbs:order=random")
+    assert make_planner("pp", order="random").order == "random"
     with pytest.raises(PlannerError, match="solve"):
         ExpertPolicy(object())
 
@@ -499,10 +513,14 @@ def test_expert_real__timeouts_do_not_end_the_episode(thesis_env_factory):
 
 def test_expert_real__real_timeout_keeps_the_episode_running(thesis_env_factory):
     env = thesis_env_factory(100, max_cycles=3)
-    record = run_episode(env, ExpertPolicy("cbs", time_limit=1e-4))
+    starts = []
+    record = run_episode(env, ExpertPolicy("cbs", time_limit=1e-4),
+                         on_reset=lambda e: starts.append(e.unwrapped.positions.copy()))
     assert record.num_steps == 3 and record.truncated and not record.success
     assert all(s.planner_status == "timeout" and s.plan_source == "wait" for s in record.steps)
-    assert record.agent_costs == [3 if c else 0 for c in record.agent_costs]
+    base = env.unwrapped
+    assert base.positions.tolist() == starts[0].tolist()  # everybody waited
+    assert record.agent_costs == [0 if s == g else 3 for s, g in zip(starts[0], base.goals, strict=True)]
 
 
 def test_expert_real__on_goal_remove(warehouse_map, warehouse_even1):
@@ -550,7 +568,7 @@ def test_make_policy__names_options_and_errors(tmp_path):
     assert policy.name == "cbs:heuristic=wdg:symmetry=true/once"
     assert make_policy("pbs").name == "pbs"
     assert isinstance(make_policy("random", seed=3), RandomPolicy)
-    with pytest.raises(PlannerError, match="accepts"):
+    with pytest.raises(PlannerError, match="no_such_option"):
         make_policy("pbs:no_such_option=1")
     with pytest.raises(MapfEnvError, match="expected a policy"):
         make_policy("dijkstra-dreams")

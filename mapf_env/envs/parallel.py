@@ -259,7 +259,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
     @max_cycles.setter
     def max_cycles(self, value: int) -> None:
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
-            raise ValueError(f"expected max_cycles as an integer >= 1, found {value!r}")
+            raise EnvConfigError(f"expected max_cycles as an integer >= 1, found {value!r}")
         self._max_cycles = int(value)
 
     @property

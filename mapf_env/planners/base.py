@@ -9,6 +9,7 @@ the sum over agents; makespan is the largest cost.
 from __future__ import annotations
 
 import importlib
+import inspect
 import threading
 import time
 from collections.abc import Iterator
@@ -188,11 +189,27 @@ def make_planner(name: str, **options: Any) -> Planner:
     """Build a registered planner by name with keyword options.
 
     Raises:
-        PlannerError: unknown name.
+        PlannerError: unknown name, or an option the planner does not take.
     """
     key = str(name).lower()
     if key not in _REGISTRY:
         raise PlannerError(f"expected a planner name in {available_planners()}, found {name!r}")
     module_name, class_name = _REGISTRY[key].split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
+    accepted = planner_options(cls)
+    unknown = sorted(set(options) - set(accepted)) if accepted is not None else []
+    if unknown:  # a typo must not surface as a TypeError deep in the constructor
+        raise PlannerError(f"expected options of planner {key!r} among {accepted}, "
+                           f"found {unknown}")
     return cls(**options)
+
+
+def planner_options(cls: type) -> list[str] | None:
+    """The keyword options a planner class's constructor takes; None when it takes
+    ``**kwargs`` (anything goes)."""
+    params = inspect.signature(cls).parameters.values()
+    if any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params):
+        return None
+    return sorted(p.name for p in params
+                  if p.kind in (inspect.Parameter.KEYWORD_ONLY,
+                                inspect.Parameter.POSITIONAL_OR_KEYWORD))

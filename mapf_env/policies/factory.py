@@ -14,7 +14,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from mapf_env.errors import MapfEnvError, PlannerError
+from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import available_planners
 from mapf_env.policies.expert import ExpertPolicy
 from mapf_env.policies.random import RandomPolicy
@@ -84,12 +84,9 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             label = str(spec)
             if replan != "every_step":
                 label += f"/{replan}"
-        try:
-            return ExpertPolicy(name, replan=replan, time_limit=time_limit, switch=switch,
-                                seed=seed, name=label, **options, **planner_options)
-        except TypeError as exc:   # an option the planner's constructor does not take
-            raise PlannerError(f"expected options that planner {name!r} accepts, found "
-                               f"{sorted({**options, **planner_options})} ({exc})") from exc
+        # an option the planner does not take is a PlannerError from make_planner
+        return ExpertPolicy(name, replan=replan, time_limit=time_limit, switch=switch,
+                            seed=seed, name=label, **options, **planner_options)
     key = str(spec).lower()
     if key == "random":
         return RandomPolicy(seed=seed)

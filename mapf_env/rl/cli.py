@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -33,22 +34,28 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--steps", type=int, default=200_000,
                    help="PPO budget in agent-steps (total_timesteps; ignored by bc)")
     p.add_argument("--envs", type=int, default=8, help="batched envs (default 8)")
-    p.add_argument("--max-cycles", type=int, default=256)
-    p.add_argument("--obs-radius", type=int, default=5)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--max-cycles", type=int, default=256,
+                   help="episode length limit in steps (default 256)")
+    p.add_argument("--obs-radius", type=int, default=5,
+                   help="observation window radius r, window 2r+1 (default 5)")
+    p.add_argument("--seed", type=int, default=0, help="seed of envs, PPO and cloning (default 0)")
     p.add_argument("--device", default="auto", help="auto (CUDA when present), cpu, cuda")
     p.add_argument("--lr", type=float, default=3e-4, help="PPO learning rate")
-    p.add_argument("--ent-coef", type=float, default=0.01)
+    p.add_argument("--ent-coef", type=float, default=0.01,
+                   help="PPO entropy coefficient (default 0.01)")
     p.add_argument("--n-steps", type=int, default=64, help="PPO rollout length per row")
-    p.add_argument("--batch-size", type=int, default=1024)
-    p.add_argument("--n-epochs", type=int, default=4)
+    p.add_argument("--batch-size", type=int, default=1024,
+                   help="PPO minibatch size in samples (default 1024)")
+    p.add_argument("--n-epochs", type=int, default=4,
+                   help="PPO epochs per rollout (default 4)")
     p.add_argument("--demo-steps", type=int, default=100_000,
                    help="agent-steps of expert demonstrations to record (bc, bc+ppo)")
     p.add_argument("--demo-noise", type=float, default=0.1,
                    help="probability of a random executed action while recording")
     p.add_argument("--dataset", default=None,
                    help=".npz demonstrations: loaded when it exists, else recorded and saved")
-    p.add_argument("--bc-epochs", type=int, default=10)
+    p.add_argument("--bc-epochs", type=int, default=10,
+                   help="behaviour-cloning epochs on the recorded demonstrations (default 10)")
     p.add_argument("--dagger-rounds", type=int, default=4,
                    help="DAgger rounds after cloning (bc, bc+ppo): the learner drives, PBS labels")
     p.add_argument("--dagger-episodes", type=int, default=30, help="episodes per DAgger round")
@@ -70,7 +77,8 @@ def _configure(p: argparse.ArgumentParser) -> None:
     p.add_argument("--threads", type=int, default=None,
                    help="torch.set_num_threads (default: torch's choice)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.add_argument("-v", "--verbose", action="count", default=0)
+    p.add_argument("-v", "--verbose", action="count", default=0,
+                   help="SB3's console logging (repeat for more)")
 
 
 def cmd_train(args: argparse.Namespace) -> int:
@@ -118,8 +126,19 @@ def cmd_train(args: argparse.Namespace) -> int:
         summary["held_out"] = {"success_rate": point.success_rate,
                                "mean_soc_solved": point.mean_soc_solved,
                                "instances": point.instances}
-    print(json.dumps(summary, indent=2))
+    print(json.dumps(_json_safe(summary), indent=2))
     return 0
+
+
+def _json_safe(value: Any) -> Any:
+    """``value`` with NaN / inf floats as None (``json.dumps`` would print invalid ``NaN``)."""
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    if isinstance(value, dict):
+        return {k: _json_safe(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_json_safe(v) for v in value]
+    return value
 
 
 def add_train_subparser(subparsers: Any) -> argparse.ArgumentParser:
