@@ -173,6 +173,10 @@ class CBS:
         corridor_target_reasoning: split an agent passing another one's goal inside a corridor
             by a length constraint at the first time the passing is possible.
         rectangle_reasoning: split rectangle conflicts by barrier constraints.
+        generalised_rectangles: with ``rectangle_reasoning``, also try rectangle corners where
+            the agent's MDD is wider than one cell (the ends of the path's straight run through
+            the conflict), when the singleton corners give no rectangle; off by default (it
+            finds almost no extra rectangles on the warehouse benchmark, ``docs/planners.md``).
         disjoint_splitting: split with a positive and a negative constraint of one agent.
         symmetry: shorthand that sets the four reasoning options together.
         max_nodes: limit on generated CT nodes (status ``"node_limit"`` when reached).
@@ -186,7 +190,8 @@ class CBS:
     def __init__(self, *, heuristic: str = "dg", prioritize_conflicts: bool = True,
                  bypass: bool = True, target_reasoning: bool = True,
                  corridor_reasoning: bool = True, corridor_target_reasoning: bool = True,
-                 rectangle_reasoning: bool = True, disjoint_splitting: bool = True, symmetry: bool | None = None,
+                 rectangle_reasoning: bool = True, generalised_rectangles: bool = False,
+                 disjoint_splitting: bool = True, symmetry: bool | None = None,
                  max_nodes: int = 1_000_000, wdg_nodes: int = 64,
                  feasibility_states: int = 1 << 20) -> None:
         heuristic = str(heuristic).lower()
@@ -204,6 +209,7 @@ class CBS:
         self.corridor_reasoning = bool(corridor_reasoning)
         self.corridor_target_reasoning = bool(corridor_target_reasoning)
         self.rectangle_reasoning = bool(rectangle_reasoning)
+        self.generalised_rectangles = bool(generalised_rectangles)
         self.disjoint_splitting = bool(disjoint_splitting)
         self.max_nodes = int(max_nodes)
         self.wdg_nodes = int(wdg_nodes)
@@ -219,6 +225,7 @@ class CBS:
             "corridor_reasoning": self.corridor_reasoning,
             "corridor_target_reasoning": self.corridor_target_reasoning,
             "rectangle_reasoning": self.rectangle_reasoning,
+            "generalised_rectangles": self.generalised_rectangles,
             "disjoint_splitting": self.disjoint_splitting,
             "max_nodes": self.max_nodes,
             "wdg_nodes": self.wdg_nodes,

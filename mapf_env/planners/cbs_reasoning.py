@@ -25,7 +25,9 @@ paths, or ``None`` when it does not apply.
   path in a rectangle share a cell, and both agents are there at ``T`` of that cell: a vertex
   conflict. So no solution has both agents on their barriers, and the two branches cover all
   solutions. (Li et al. choose the rectangle from MDD singletons, as done here, but state the
-  conditions differently; the explicit check keeps this version provably sound.)
+  conditions differently; the explicit check keeps this version provably sound.) The argument
+  uses only the checked conditions, not where the corners came from, so the opt-in
+  ``generalised_rectangles`` may take corners where the MDD is wider than one cell.
 
 The earliest-arrival times come from relaxed searches (vertex and edge constraints only), which
 makes them lower bounds and keeps the range and barrier constraints sound.
@@ -63,6 +65,9 @@ class SymmetryReasoner:
         cbs = search.cbs
         self.target = cbs.target_reasoning
         self.rectangle = cbs.rectangle_reasoning
+        self.generalised = cbs.rectangle_reasoning and cbs.generalised_rectangles
+        if self.generalised:
+            search.counts["rectangle_generalised"] = 0
         neighbors = search.instance.grid.neighbors
         self.degree = (neighbors[:, 1:] >= 0).sum(axis=1)
         self.corridors = None
@@ -92,9 +97,17 @@ class SymmetryReasoner:
 
     # -- rectangle reasoning --------------------------------------------------------------------
     def _candidates(self, path: np.ndarray, mdd, cell: int, t: int) -> tuple[list[int], list[int]]:
-        """The earliest time before ``t`` and the latest after it (as lists of at most one)
-        where the agent's MDD is a single cell from which it moves to (from) ``cell`` in
-        Manhattan-optimal time: the corners its rectangle uses."""
+        """Times of the agent's path usable as the corners of its rectangle: before ``t`` (the
+        near corner) and after it (the far corner), best first.
+
+        The path moves straight (Manhattan-optimally) to ``cell`` from every time of an interval
+        ``[a, t]`` and from it over ``[t, b]``. The singleton rule (Li et al.) takes the earliest
+        time of ``[a, t]`` and the latest of ``[t, b]`` where the MDD is the path's cell alone.
+        With ``generalised_rectangles`` the interval ends ``a`` and ``b`` follow as further
+        candidates even where the MDD is wider there (no singleton may exist at all: an agent
+        with an equal-cost alternative route into or out of the rectangle). Only the candidates
+        change: every rectangle is still checked for soundness in :meth:`_rectangle`.
+        """
         width = self.search.instance.grid.width
         r, c = divmod(cell, width)
         last = len(path) - 1
@@ -102,11 +115,35 @@ class SymmetryReasoner:
         manhattan = np.abs(path // width - r) + np.abs(path % width - c)
         # the path moves straight at (from) the cell between ts and t (t and tg)
         straight = np.flatnonzero(manhattan == np.abs(t - times))
-        first = next((ts for ts in straight[straight <= t].tolist() if mdd.only(ts) == path[ts]),
-                     None)
-        final = next((tg for tg in straight[straight >= t][::-1].tolist()
-                      if mdd.only(tg) == path[tg]), None)
-        return ([] if first is None else [first]), ([] if final is None else [final])
+        before = straight[straight <= t].tolist()
+        after = straight[straight >= t][::-1].tolist()
+        first = next((ts for ts in before if mdd.only(ts) == path[ts]), None)
+        final = next((tg for tg in after if mdd.only(tg) == path[tg]), None)
+        starts = [] if first is None else [first]
+        goals = [] if final is None else [final]
+        if self.generalised:
+            # the ends of the straight run: the largest rectangle the path itself spans
+            if before and before[0] not in starts:
+                starts.append(before[0])
+            if after and after[0] not in goals:
+                goals.append(after[0])
+        return starts, goals
+
+    def _corner_pairs(self, paths, mdds, cell: int,
+                      t: int) -> list[tuple[list[tuple[int, int]], bool]]:
+        """Corner choices ``([(start1, goal1), (start2, goal2)], generalised)`` to try, the
+        singleton rule's choice first; ``generalised`` marks a choice with a corner the
+        singleton rule would not take (none unless ``generalised_rectangles``)."""
+        options = []
+        for i in range(2):
+            starts, goals = self._candidates(paths[i], mdds[i], cell, t)
+            single = {ts for ts in starts + goals if mdds[i].only(ts) == paths[i][ts]}
+            options.append([((int(paths[i][s]), int(paths[i][g])),
+                              s not in single or g not in single)
+                             for s in starts for g in goals])
+            if not options[i]:
+                return []
+        return [([c1, c2], w1 or w2) for c1, w1 in options[0] for c2, w2 in options[1]]
 
     def _rectangle(self, view: _View, node: _Node, a1: int, a2: int, cell: int, t: int,
                    cardinality: int) -> Conflict | None:
@@ -115,23 +152,32 @@ class SymmetryReasoner:
         if t >= len(paths[0]) - 1 or t >= len(paths[1]) - 1:
             return None  # an agent at its goal: target reasoning's case
         mdds = (search.mdd(view, a1), search.mdd(view, a2))
-        corners = []
-        for i in range(2):
-            starts, goals = self._candidates(paths[i], mdds[i], cell, t)
-            if not starts or not goals:
-                return None
-            corners.append((int(paths[i][starts[0]]), int(paths[i][goals[0]])))
-        geometry = _RectangleGeometry.build(search.instance.grid, corners, cell, t)
-        if geometry is None:
-            return None
-        bounds = {}
+        arrivals: dict[int, tuple[int, np.ndarray]] = {}
+        for corners, generalised in self._corner_pairs(paths, mdds, cell, t):
+            geometry = _RectangleGeometry.build(search.instance.grid, corners, cell, t)
+            if geometry is None:
+                continue
+            found = self._split(view, node, geometry, a1, a2, cell, t, cardinality, arrivals)
+            if found is not None:
+                if generalised:
+                    search.counts["rectangle_generalised"] += 1
+                return found
+        return None
+
+    def _split(self, view: _View, node: _Node, geometry: _RectangleGeometry, a1: int, a2: int,
+               cell: int, t: int, cardinality: int,
+               arrivals: dict[int, tuple[int, np.ndarray]]) -> Conflict | None:
+        """The rectangle conflict of ``geometry`` if it is sound for one assignment of the
+        horizontal and vertical roles and its barriers exclude both current paths."""
         for horizontal, vertical in ((a1, a2), (a2, a1)):
             ok = True
             for agent, role in ((horizontal, "h"), (vertical, "v")):
                 if not geometry.holds(self._lower_bounds(agent, None), role):
-                    if agent not in bounds:
-                        bounds[agent] = self._exact_arrivals(node, agent, geometry.horizon)
-                    if not geometry.holds(bounds[agent], role):
+                    # exact arrivals up to a larger horizon serve a smaller one as well
+                    if agent not in arrivals or arrivals[agent][0] < geometry.horizon:
+                        arrivals[agent] = (geometry.horizon,
+                                           self._exact_arrivals(node, agent, geometry.horizon))
+                    if not geometry.holds(arrivals[agent][1], role):
                         ok = False
                         break
             if not ok:
