@@ -69,6 +69,18 @@ def check_result(instance: Instance, result, expected_soc: int | None = None) ->
         assert stats.lower_bound == expected_soc
 
 
+def check_against_optimum(instance: Instance, result, expected: int | None) -> None:
+    """``result`` against the joint-space optimum ``expected`` (None: no solution exists): an
+    unsolvable instance is reported infeasible, a node-limited search keeps a valid lower
+    bound, and anything else is a valid optimal solution."""
+    if expected is None:
+        assert result.status == "infeasible"
+        return
+    assert result.stats.lower_bound <= expected
+    if result.status != "node_limit":
+        check_result(instance, result, expected)
+
+
 @pytest.fixture(scope="module", autouse=True)
 def _warm_up():
     """Compile the kernels once, so that time limits below measure search time only."""
@@ -341,12 +353,7 @@ def test_cbs__every_option_set_keeps_the_brute_force_optimum(options, instance):
 def test_cbs__rectangle_reasoning_keeps_the_optimum_on_crossing_agents(options, instance):
     expected = joint_optimal_soc(instance, max_states=3_000_000)
     result = CBS(max_nodes=3000, **{**ICBS, **options}).solve(instance, time_limit=20.0)
-    if expected is None:
-        assert result.status == "infeasible"
-        return
-    assert result.stats.lower_bound <= expected
-    if result.status != "node_limit":
-        check_result(instance, result, expected)
+    check_against_optimum(instance, result, expected)
 
 
 def test_cbs__rectangle_reasoning_solves_a_forced_crossing_in_a_few_nodes():

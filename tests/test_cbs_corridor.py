@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 from cbs_reference import corridor_instances, joint_optimal_soc
 from hypothesis import HealthCheck, given, settings
-from test_cbs import ICBS, _ascii_instance, check_result
+from test_cbs import ICBS, _ascii_instance, check_against_optimum, check_result
 
 from mapf_env.core.grid import GridMap
 from mapf_env.planners import CBS
@@ -35,12 +35,7 @@ def test_cbs__corridor_options_keep_the_brute_force_optimum(options, instance):
     expected = joint_optimal_soc(instance, max_states=1_000_000)
     config = {**ICBS, **options} if options else {}
     result = CBS(max_nodes=3000, **config).solve(instance, time_limit=20.0)
-    if expected is None:
-        assert result.status == "infeasible"
-        return
-    assert result.stats.lower_bound <= expected
-    if result.status != "node_limit":
-        check_result(instance, result, expected)
+    check_against_optimum(instance, result, expected)
 
 
 # A shelf aisle: row 1 is a corridor from (1, 0) to (1, 10); the four corner cells are pockets.

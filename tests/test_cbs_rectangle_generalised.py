@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 from cbs_reference import crossing_instances, joint_optimal_soc, tiny_instances
 from hypothesis import HealthCheck, given, settings
-from test_cbs import ICBS, SLOW, _warehouse_instance, check_result
+from test_cbs import ICBS, SLOW, _warehouse_instance, check_against_optimum, check_result
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
@@ -30,12 +30,7 @@ def _check_optimum(instance: Instance, options: dict, max_states: int) -> None:
     expected = joint_optimal_soc(instance, max_states=max_states)
     result = CBS(max_nodes=3000, **options).solve(instance, time_limit=20.0)
     assert result.stats.extra["options"]["generalised_rectangles"] is True
-    if expected is None:
-        assert result.status == "infeasible"
-        return
-    assert result.stats.lower_bound <= expected
-    if result.status != "node_limit":
-        check_result(instance, result, expected)
+    check_against_optimum(instance, result, expected)
 
 
 @pytest.mark.parametrize("options", GENERALISED_OPTIONS, ids=IDS)
