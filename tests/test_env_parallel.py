@@ -148,7 +148,9 @@ def test_rewards__configurable_terms():
 def test_infos__keys_and_types():
     env, _, infos = _env([(0, 0)], [(0, 4)])
     info = infos["agent_0"]
-    assert set(info) == {"at_goal", "collisions", "invalid_action", "action_mask"}
+    assert set(info) == {"at_goal", "collisions", "invalid_action", "action_mask", "goal_index",
+                         "checkpoints_visited"}
+    assert info["goal_index"] == 0 and info["checkpoints_visited"] == 0
     assert info["collisions"] == 0 and info["invalid_action"] is False
     assert info["action_mask"].dtype == np.int8 and info["action_mask"].tolist() == [1, 0, 1, 0, 1]
     with pytest.raises(ValueError):

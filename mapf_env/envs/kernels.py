@@ -39,6 +39,9 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from mapf_env.core.distance import bfs_fill
+from mapf_env.envs.tasks import advance_env
+
 #: ``flags`` values of the step kernel: the agent waits, moves, or its move was cancelled.
 WAITS = 0
 MOVES = 1
@@ -133,8 +136,14 @@ def _resolve_env(neighbors, actions, pos, active, occ, claims, targets, flags, s
 
 @nb.njit(cache=True, nogil=True)
 def _score_env(pos, goals, active, at_goal, occ, invalid, collided, rewards, reached,
-               weights, remove_on_goal):
-    """Goals, rewards and removals for one env after its moves; returns (on goal, still active)."""
+               weights, remove_on_goal, task, e):
+    """Goals, rewards and removals for one env after its moves and checkpoint visits; returns
+    (on goal, still active).
+
+    An agent that visited a checkpoint in the step counts as on its goal for the reward (the
+    goal it walked to); ``at_goal`` is whether it stands on its *current* goal now, which after
+    the visiting rule implies it has visited all its checkpoints. Removal needs that too.
+    """
     num_agents = pos.shape[0]
     n_goal = 0
     n_active = 0
@@ -144,8 +153,13 @@ def _score_env(pos, goals, active, at_goal, occ, invalid, collided, rewards, rea
             rewards[i] = 0.0
             continue
         on = pos[i] == goals[i]
-        r = weights[R_ON_GOAL] if on else weights[R_OFF_GOAL]
-        if on and not at_goal[i]:
+        scored = on
+        finished = True
+        if task is not None:
+            scored = on or task[5][e, i] > 0
+            finished = task[4][e, i] >= task[2][e, i]
+        r = weights[R_ON_GOAL] if scored else weights[R_OFF_GOAL]
+        if scored and not at_goal[i]:
             r += weights[R_ARRIVAL]
         if collided[i]:
             r += weights[R_COLLISION]
@@ -155,7 +169,7 @@ def _score_env(pos, goals, active, at_goal, occ, invalid, collided, rewards, rea
         at_goal[i] = on
         if on:
             n_goal += 1
-            if remove_on_goal:
+            if remove_on_goal and finished:
                 active[i] = False
                 occ[pos[i]] = -1
                 reached[i] = True
@@ -168,13 +182,23 @@ def _score_env(pos, goals, active, at_goal, occ, invalid, collided, rewards, rea
 def step_kernel(neighbors, actions, positions, goals, active, at_goal, occupancy, claims,
                 targets, flags, stack, invalid, collided, headings, rewards, reached, terminated,
                 truncated, step_count, num_on_goal, returns, weights, remove_on_goal, max_cycles,
-                env_mask, env_done):
+                env_mask, env_done, task):
     """One step of every env with ``env_mask[e]``; writes rewards and per-row episode flags.
+
+    ``task`` is None with one goal per agent (one-shot), else ``(cells, start, length, cap,
+    cursor, visits, key, pool_cells, pool_offsets, generate, lifelong, flags)`` (the world's
+    ``task_*`` arrays): after the moves, the checkpoint rule
+    (:func:`mapf_env.envs.tasks.advance_env`) advances each agent's current goal (``goals``)
+    through its sequence; ``visits`` counts what each agent visited; ``flags[e]`` gets bit 1
+    when env ``e``'s generated sequences need to grow and bit 2 when a goal changed. In
+    ``lifelong`` mode no env terminates. (None compiles a specialisation without any of it:
+    each array argument costs the dispatcher about 0.2 us per call.)
 
     Returns -1, or (changing nothing) the flat row ``e * N + i`` of the first live agent whose
     action is outside ``0..4``. ``returns[e]`` accumulates the env's rewards over all agents.
 
-    Episode end (per env): ``on_goal="stay"``: every agent on its goal -> all rows terminated;
+    Episode end (per env): ``on_goal="stay"``: every agent on its goal (its last checkpoint,
+    all visited) -> all rows terminated;
     otherwise ``step_count == max_cycles`` -> all rows truncated. ``on_goal="remove"``: a row is
     terminated on the step its agent reaches its goal (and becomes inactive); rows still active at
     ``max_cycles`` are truncated. ``env_done[e]`` is set when env ``e`` has no live agent left.
@@ -198,20 +222,26 @@ def step_kernel(neighbors, actions, positions, goals, active, at_goal, occupancy
             continue
         _resolve_env(neighbors, actions[e], positions[e], active[e], occupancy[e], claims[e],
                      targets[e], flags[e], stack, invalid[e], collided[e], headings[e])
+        lifelong = False
+        if task is not None:
+            lifelong = task[10]
+            task[11][e] = advance_env(positions[e], goals[e], active[e], task[0][e],
+                                      task[1][e], task[2][e], task[3][e], task[4][e],
+                                      task[5][e], task[6][e], task[7], task[8], task[9])
         n_goal, n_active = _score_env(positions[e], goals[e], active[e], at_goal[e],
                                       occupancy[e], invalid[e], collided[e], rewards[e],
-                                      reached[e], weights, remove_on_goal)
+                                      reached[e], weights, remove_on_goal, task, e)
         step_count[e] += 1
         num_on_goal[e] = n_goal
         total = 0.0
         for i in range(num_agents):
             total += rewards[e, i]
         returns[e] += total
-        all_home = (not remove_on_goal) and n_goal == num_agents
+        all_home = (not remove_on_goal) and (not lifelong) and n_goal == num_agents
         out_of_time = step_count[e] >= max_cycles
         for i in range(num_agents):
             if remove_on_goal:
-                # an agent leaves ``active`` only by reaching its goal, so "still active"
+                # an agent leaves ``active`` only by reaching its last goal, so "still active"
                 # is "was live this step and did not finish"
                 terminated[e, i] = reached[e, i]
                 truncated[e, i] = out_of_time and active[e, i]
@@ -370,6 +400,9 @@ def observe_kernel(blocked_pad, agent_grid, agent_mark, dist_rows, dist_cols, ge
                    zero_others, out):
     """Egocentric windows: ``out[e * N + i]`` for every row with ``rows[e, i]``.
 
+    The distance tables must hold the current goals (the world calls :func:`refresh_tables`
+    first whenever a goal changed).
+
     ``out`` is ``(E*N, 4 * S * S)`` float32 (a flat view of ``(E*N, 4, S, S)``). Envs without
     ``env_mask[e]`` are not touched; within the others, rows without ``rows[e, i]`` are
     zero-filled if ``zero_others``, else left as they are. Every map below is padded by
@@ -434,6 +467,32 @@ def observe_kernel(blocked_pad, agent_grid, agent_mark, dist_rows, dist_cols, ge
 
 
 @nb.njit(cache=True, nogil=True)
+def refresh_tables(goals, neighbors, table_goal, scratch, height, width, radius, sentinel,
+                   dist_rows, dist_cols, window_at):
+    """Refill the padded tables of the rows whose goal changed (``table_goal``, -1: none):
+    a BFS from the goal, then copies into both padded layouts; the window cache of the row is
+    dropped. Goals change at reset and when a checkpoint is visited."""
+    num_envs, num_agents = goals.shape
+    hp = height + 2 * radius
+    wp = width + 2 * radius
+    for k in range(num_envs * num_agents):
+        e = k // num_agents
+        i = k % num_agents
+        g = goals[e, i]
+        if table_goal[e, i] == g:
+            continue
+        bfs_fill(neighbors, g, scratch)
+        row = e * num_agents + i
+        for a in range(height):
+            for b in range(width):
+                d = min(scratch[a * width + b], sentinel)
+                dist_rows[row, (a + radius) * wp + b + radius] = d
+                dist_cols[row, (b + radius) * hp + a + radius] = d
+        table_goal[e, i] = g
+        window_at[e, i] = -1
+
+
+@nb.njit(cache=True, nogil=True)
 def action_mask_kernel(neighbors, positions, active, out):
     """``out[e * N + i, a]`` = 1 where action ``a`` stays on the map and off obstacles.
 
@@ -458,9 +517,9 @@ def action_mask_kernel(neighbors, positions, active, out):
 def step_observe_kernel(neighbors, actions, positions, goals, active, at_goal, occupancy, claims,
                         targets, flags, stack, invalid, collided, headings, rewards, reached,
                         terminated, truncated, step_count, num_on_goal, returns, weights,
-                        remove_on_goal, max_cycles, env_mask, env_done, blocked_pad, agent_grid,
-                        agent_mark, dist_rows, dist_cols, geom, wp, windows, window_at, window,
-                        all_envs, obs_out, mask_out):
+                        remove_on_goal, max_cycles, env_mask, env_done, blocked_pad,
+                        agent_grid, agent_mark, dist_rows, dist_cols, geom, wp, windows,
+                        window_at, window, all_envs, obs_out, mask_out):
     """:func:`step_kernel`, then (unless an episode ended) observations and action masks.
 
     One call per step of the batched env instead of three. Returns what :func:`step_kernel`
@@ -473,7 +532,7 @@ def step_observe_kernel(neighbors, actions, positions, goals, active, at_goal, o
     bad = step_kernel(neighbors, actions, positions, goals, active, at_goal, occupancy, claims,
                       targets, flags, stack, invalid, collided, headings, rewards, reached,
                       terminated, truncated, step_count, num_on_goal, returns, weights,
-                      remove_on_goal, max_cycles, env_mask, env_done)
+                      remove_on_goal, max_cycles, env_mask, env_done, None)
     if bad >= 0:
         return bad
     for e in range(env_done.shape[0]):
@@ -493,16 +552,23 @@ def step_observe_kernel(neighbors, actions, positions, goals, active, at_goal, o
 
 
 @nb.njit(cache=True, nogil=True)
-def info_keys_kernel(cell_pattern, positions, at_goal, collided, invalid, out):
-    """``out[i] = 8 * cell_pattern[cell] + 4 * at_goal + 2 * collided + invalid`` for the
-    agents of env 0, ``cell_pattern`` the action-mask bits of each cell.
+def info_keys_kernel(cell_pattern, positions, at_goal, collided, invalid, cursor, after_step,
+                     out):
+    """``out[i] = 16 * cell_pattern[cell] + 8 * min(cursor, 1) + 4 * at_goal + 2 * collided
+    + invalid`` for the agents of env 0, ``cell_pattern`` the action-mask bits of each cell
+    (``cursor``: checkpoints visited; the templates cover one checkpoint per agent).
+
+    ``after_step`` (one goal per agent, where the step kernel keeps no cursor): an agent on its
+    goal after a step has visited it, so ``cursor[0, i]`` becomes 1 first.
 
     Everything an agent's ``infos`` entry holds is a function of this key (its action mask
     depends on the cell's pattern only), so the PettingZoo env can keep one template per key.
     """
     for i in range(positions.shape[1]):
-        out[i] = (8 * cell_pattern[positions[0, i]] + 4 * at_goal[0, i] + 2 * collided[0, i]
-                  + invalid[0, i])
+        if after_step and at_goal[0, i]:
+            cursor[0, i] = 1
+        out[i] = (16 * cell_pattern[positions[0, i]] + 8 * min(cursor[0, i], 1)
+                  + 4 * at_goal[0, i] + 2 * collided[0, i] + invalid[0, i])
     # nothing returned: boxing an array on the way out builds a new ndarray object (microseconds)
 
 

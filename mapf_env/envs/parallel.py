@@ -48,6 +48,31 @@ Goals and episode end
   is not seen by others and leaves ``agents``. Agents still on the map after ``max_cycles`` steps
   are truncated.
 
+Checkpoints and lifelong operation
+----------------------------------
+Each agent's goal may be an ordered sequence of checkpoints (:mod:`mapf_env.envs.tasks` has
+the full rules); the *current goal* is the first one not yet visited, and it is what
+``goals``, ``instance()``, the observation's goal and cost-to-go channels, ``state()`` and the
+``at_goal`` flag refer to.
+
+* A checkpoint is visited at the end of a step after which the agent stands on it while it is
+  the current goal (passing over a later checkpoint does not count; positions at reset visit
+  nothing). Then the next checkpoint becomes the current goal.
+* ``task_mode="one_shot"`` (default): once its last checkpoint is visited it stays the current
+  goal; the episode terminates after the first step at which every agent has visited all its
+  checkpoints and stands on its last one. The sum of costs (:mod:`mapf_env.evaluation`)
+  counts, per agent, the step at which it reached its last checkpoint, all earlier ones
+  visited, for the last time and stayed.
+* ``task_mode="lifelong"``: a goal source appends a new goal whenever an agent visits its last
+  one; an explicit sequence's agent keeps its last goal after visiting it (it reaches no more
+  goals). Episodes end only by truncation at ``max_cycles``; ``on_goal="remove"`` is refused.
+* Goal sources: explicit lists (``starts=[(r, c), ...], goals=[[(r, c), ...], ...]``, or a task
+  file ``tasks=``), ``goals="random"`` (free cells) or ``goals="warehouse"`` (pick beside a
+  shelf, then drop at a side station, alternately), seeded from the reset RNG: an agent's
+  generated goals depend on the seed only, not on the policy.
+* ``task_state()`` returns every agent's checkpoints and cursor (packed arrays), and
+  ``goals_reached`` the checkpoints visited per agent.
+
 Dictionaries returned by ``step`` cover the agents that were live at the start of the step
 (including those terminated or truncated by it); ``agents`` then lists the live ones (empty once
 the episode is over). A live agent missing from the actions dict waits; actions for removed
@@ -80,9 +105,12 @@ the configurable terms).
 
 Infos
 -----
-``at_goal`` (bool, after the step), ``collisions`` (int, 0 or 1, see rule 4), ``invalid_action``
-(bool), ``action_mask`` (int8 array of 5, read-only, for the agent's current cell; one array is
-shared by all agents whose cells allow the same moves). Every step returns fresh, mutable dicts
+``at_goal`` (bool, after the step: on the current goal), ``collisions`` (int, 0 or 1, see rule
+4), ``invalid_action`` (bool), ``action_mask`` (int8 array of 5, read-only, for the agent's
+current cell; one array is shared by all agents whose cells allow the same moves),
+``goal_index`` (int, index of the current goal in the agent's checkpoint sequence) and
+``checkpoints_visited`` (int, checkpoints visited so far; equals ``goal_index`` until the last
+one is visited, then one more). Every step returns fresh, mutable dicts
 (wrappers may add keys).
 
 Seeding
@@ -97,7 +125,8 @@ Arguments
 ---------
 ``parallel_env(map, scen=None, *, num_agents=None, buckets=None, max_cycles=256, obs_radius=5,
 on_goal="stay", render_mode=None, reward=None, action_mask_in_obs=False, sample_agents=False,
-scenario_kind="random", tile_size=8, observations=True)``
+scenario_kind="random", tile_size=8, observations=True, task_mode="one_shot", goals=None,
+starts=None, num_checkpoints=1, tasks=None)``
 
 * ``map``: a :class:`~mapf_env.core.grid.GridMap`, a ``.map`` path, or a map name (a benchmark
   file in ``MAPF_ENV_DATA`` or a built-in generator name such as ``"warehouse-10-20-10-2-1"``).
@@ -117,6 +146,13 @@ scenario_kind="random", tile_size=8, observations=True)``
 * ``tile_size``: pixels per cell of ``rgb_array`` / ``human`` frames.
 * ``observations``: build observations (default); False returns ``None`` for each agent
   (see "Observations").
+* ``task_mode``: ``"one_shot"`` or ``"lifelong"`` (see "Checkpoints and lifelong operation").
+* ``goals``: None (the scenario's goals), ``"random"``, ``"warehouse"``, or one list of
+  ``(row, col)`` checkpoints per agent (then ``starts`` and ``scen=None``).
+* ``starts``: ``(row, col)`` per agent, with explicit ``goals``.
+* ``num_checkpoints``: goals generated per agent at reset (generated sources only).
+* ``tasks``: a task file path or :class:`~mapf_env.maps.taskfile.TaskSet` (starts and
+  checkpoint sequences; instead of ``scen``, ``starts`` and ``goals``).
 
 Version History
 ---------------
@@ -124,6 +160,9 @@ Version History
   action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering).
 * v0 (same dynamics): ``observations=False`` / ``build_observations`` to skip observation
   building in planner-driven episodes.
+* v0 (same dynamics with one goal per agent): checkpoint sequences, ``task_mode`` one-shot /
+  lifelong, goal sources, ``task_state()``, ``goals_reached``, infos ``goal_index`` and
+  ``checkpoints_visited``; the padded distance tables are allocated on the first observation.
 """
 
 from __future__ import annotations
@@ -145,6 +184,7 @@ from mapf_env.envs import kernels
 from mapf_env.envs import observations as obs_mod
 from mapf_env.envs.config import EnvConfig
 from mapf_env.envs.rewards import RewardSpec
+from mapf_env.envs.tasks import TaskState
 from mapf_env.envs.world import MAPFWorld
 from mapf_env.errors import EnvConfigError, InvalidActionError
 from mapf_env.types import NUM_ACTIONS
@@ -157,8 +197,10 @@ class _InfoTables:
 
     An entry is a function of the agent's cell only through its action mask, and a cell's mask
     is one of ``2**5`` patterns (bit ``a`` set where action ``a`` stays on a free cell), so
-    there are ``2**5 * 8`` possible entries: one template each, indexed by the key of
-    :func:`kernels.info_keys_kernel` (``8 * pattern + 4 * at_goal + 2 * collided + invalid``).
+    there are ``2**5 * 16`` possible entries: one template each, indexed by the key of
+    :func:`kernels.info_keys_kernel` (``16 * pattern + 8 * visited + 4 * at_goal + 2 *
+    collided + invalid``, ``visited`` the checkpoints visited, 0 or 1 with one checkpoint per
+    agent; with several, ``goal_index`` and ``checkpoints_visited`` are set per agent).
     Every step hands out copies of the templates: a copy is about 3x cheaper than building a
     dict, and 256 templates (with 32 shared, read-only masks) stay in cache where one per cell
     would not.
@@ -174,8 +216,9 @@ class _InfoTables:
         self.masks: list[np.ndarray] = list(table)
         self.templates: list[dict[str, Any]] = [
             {"at_goal": bool(flags & 4), "collisions": (flags >> 1) & 1,
-             "invalid_action": bool(flags & 1), "action_mask": self.masks[pattern]}
-            for pattern in range(1 << NUM_ACTIONS) for flags in range(8)]
+             "invalid_action": bool(flags & 1), "action_mask": self.masks[pattern],
+             "goal_index": 0, "checkpoints_visited": (flags >> 3) & 1}
+            for pattern in range(1 << NUM_ACTIONS) for flags in range(16)]
 
 
 class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
@@ -196,18 +239,25 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
                  reward: RewardSpec | Mapping[str, float] | None = None,
                  action_mask_in_obs: bool = False, sample_agents: bool = False,
                  scenario_kind: str = "random", tile_size: int = 8,
-                 observations: bool = True) -> None:
+                 observations: bool = True, task_mode: str = "one_shot",
+                 goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
+                 tasks: Any = None) -> None:
         self.config = EnvConfig.build(
             map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
             obs_radius=obs_radius, on_goal=on_goal, reward=reward,
             action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
-            scenario_kind=scenario_kind, render_mode=render_mode, tile_size=tile_size)
+            scenario_kind=scenario_kind, render_mode=render_mode, tile_size=tile_size,
+            task_mode=task_mode, goals=goals, starts=starts, num_checkpoints=num_checkpoints,
+            tasks=tasks)
         cfg = self.config
         self.render_mode = render_mode
         self.possible_agents: list[AgentID] = [f"agent_{i}" for i in range(cfg.num_agents)]
         self.agents: list[AgentID] = []
         self._index = {agent: i for i, agent in enumerate(self.possible_agents)}
-        self._world = MAPFWorld(cfg, 1)
+        self._world = MAPFWorld(cfg, 1, pools=cfg.pools, lifelong=cfg.lifelong,
+                                has_tasks=cfg.goal_source != "scenario")
+        # infos come from templates alone while every agent has one checkpoint (one-shot)
+        self._simple_tasks = cfg.goal_source == "scenario" and not cfg.lifelong
         self._max_cycles = cfg.max_cycles
         self._actions = np.zeros((1, cfg.num_agents), dtype=np.int64)
         self._obs_shape = (cfg.num_agents, *obs_mod.window_shape(cfg.obs_radius))
@@ -341,6 +391,30 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             return world.current_instance(0, np.flatnonzero(world.active[0]))
         return world.current_instance(0)
 
+    def task_state(self) -> TaskState:
+        """Every agent's checkpoints and cursor (:class:`~mapf_env.envs.tasks.TaskState`).
+
+        ``cells`` (int32 flat ids, agent-major), ``offsets`` (int32, N + 1), ``cursor`` (int32,
+        N): agent ``i``'s checkpoints are ``cells[offsets[i]:offsets[i+1]]``, the visited ones
+        those before ``cursor[i]``; ``goals[i]`` is the one at ``cursor[i]`` (the last one once
+        all are visited). A snapshot: later steps do not change it.
+        """
+        self._require_reset()
+        cfg = self.config
+        state = self._world.task_state(0)
+        source = "explicit" if cfg.goal_source == "scenario" else cfg.goal_source
+        return TaskState(state.cells, state.offsets, state.cursor, mode=cfg.task_mode,
+                         source=source)
+
+    @property
+    def goals_reached(self) -> np.ndarray:
+        """Checkpoints visited per agent in the current episode, possible_agents order."""
+        return self._world.task_cursor[0].copy()
+
+    @property
+    def task_mode(self) -> str:
+        return self.config.task_mode
+
     def state(self) -> np.ndarray:
         """The ``(3, H, W)`` float32 picture: obstacles, agents on the map, their goals."""
         self._require_reset()
@@ -358,16 +432,19 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         if seed is not None or self._np_random is None:
             self._np_random, self._np_random_seed = seeding.np_random(seed)
         instance = None if options is None else options.get("instance")
+        cfg = self.config
         if instance is not None:
-            instance = self.config.check_instance(instance)
+            instance = cfg.check_instance(instance)
+            key, sequences = cfg.draw_key(self._np_random), None
         else:
-            instance = self.config.draw_instance(self._np_random)
-        self._world.load(0, instance)
+            instance, key = cfg.draw_tasks(self._np_random)
+            sequences = cfg.sequences
+        self._world.load(0, instance, sequences, key, cfg.num_checkpoints)
         self._world.clear_outputs()
         self._started = True
         self.agents = self.possible_agents[:]
         observations = self._observations(self._world.active, None)
-        infos = self._infos(None)
+        infos = self._infos(None, after_step=False)
         if self.render_mode == "human":
             self.render()
         return observations, infos
@@ -477,18 +554,31 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             patterns = [patterns[i] for i in idx]
         return list(map(self._info.masks.__getitem__, patterns))  # shared, read-only
 
-    def _infos(self, idx: list[int] | None) -> dict[AgentID, dict[str, Any]]:
+    def _infos(self, idx: list[int] | None,
+               after_step: bool = True) -> dict[AgentID, dict[str, Any]]:
         w = self._world
         kernels.info_keys_kernel(self._info.cell_pattern, w.positions, w.at_goal, w.collided,
-                                 w.invalid, self._info_keys)
+                                 w.invalid, w.task_cursor, after_step and not w.has_tasks,
+                                 self._info_keys)
         keys = self._info_keys.tolist()
         names = self.possible_agents
         if idx is not None:
             names = [names[i] for i in idx]
             keys = [keys[i] for i in idx]
         # C-level loops all the way: a fresh dict per agent, copied from its template
-        return dict(zip(names, map(dict.copy, map(self._info.templates.__getitem__, keys)),
-                        strict=True))
+        infos = dict(zip(names, map(dict.copy, map(self._info.templates.__getitem__, keys)),
+                         strict=True))
+        if not self._simple_tasks:
+            cursor = w.task_cursor[0]
+            visited = cursor.tolist()
+            index = np.minimum(cursor, w.task_len[0] - 1).tolist()
+            if idx is not None:
+                visited = [visited[i] for i in idx]
+                index = [index[i] for i in idx]
+            for info, k, v in zip(infos.values(), index, visited, strict=True):
+                info["goal_index"] = k
+                info["checkpoints_visited"] = v
+        return infos
 
     # -- rendering ------------------------------------------------------------------------------
     def render(self) -> np.ndarray | str | None:

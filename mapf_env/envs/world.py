@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from mapf_env.core.instance import Instance
-from mapf_env.envs import kernels
+from mapf_env.envs import kernels, tasks
 from mapf_env.envs.config import EnvConfig
 from mapf_env.errors import InvalidActionError
 from mapf_env.types import NUM_ACTIONS, UNREACHABLE
@@ -45,9 +45,24 @@ class MAPFWorld:
         returns: ``(E,)`` float64, the current episode's rewards summed over agents and steps.
         env_done: ``(E,)`` bool, set by the last step for envs whose episode ended.
         instances: the Instance each env's episode started from.
+        task_cells, task_start, task_len, task_cap, task_cursor: every agent's checkpoint
+            sequence (:mod:`mapf_env.envs.tasks`): ``(E, M)`` int32 cells, ``(E, N)`` int64
+            slice starts, int32 lengths, capacities and cursors (index of the current goal).
+        visits: ``(E, N)`` int32, checkpoints each agent visited in the last step.
+        task_key: ``(E,)`` uint64 key of the goal generator (drawn at reset).
+        task_flags: ``(E,)`` int64 scratch of the step kernel (1: grow, 2: a goal changed).
+        pool_cells, pool_offsets: the goal source's pools (empty: no generator).
+        table_goal: ``(E, N)`` int32, the goal each padded distance table holds (-1: none);
+            the observation kernel refreshes tables whose goal changed.
+
+    The padded distance tables are allocated on the first observation (an env driven by a
+    planner with observations off never holds them: at 4,000 agents on a 164 x 340 map they
+    would take about 1 GB).
     """
 
-    def __init__(self, config: EnvConfig, num_envs: int = 1) -> None:
+    def __init__(self, config: EnvConfig, num_envs: int = 1,
+                 pools: tuple[np.ndarray, np.ndarray] | None = None,
+                 lifelong: bool = False, has_tasks: bool = False) -> None:
         self.config = config
         grid = config.grid
         e, n, c = int(num_envs), config.num_agents, grid.num_cells
@@ -76,12 +91,12 @@ class MAPFWorld:
         self.table_dtype = np.uint16 if compact else np.int32
         self.table_unreachable = int(np.iinfo(np.uint16).max if compact else UNREACHABLE)
         self.padded_shape = (grid.height + 2 * r, grid.width + 2 * r)
-        padded_cells = self.padded_shape[0] * self.padded_shape[1]
-        self.distances = np.full((e, n, padded_cells), self.table_unreachable,
-                                 dtype=self.table_dtype)
-        self.distances_t = np.full_like(self.distances, self.table_unreachable)
-        self._dist_rows = self.distances.reshape(e * n, padded_cells)
-        self._dist_cols = self.distances_t.reshape(e * n, padded_cells)
+        self.padded_cells = self.padded_shape[0] * self.padded_shape[1]
+        self.distances: np.ndarray | None = None     # allocated by _ensure_tables
+        self.distances_t: np.ndarray | None = None
+        self._dist_rows = self._dist_cols = np.zeros((0, 0), dtype=self.table_dtype)
+        self.table_goal = np.full((e, n), -1, dtype=np.int32)
+        self._bfs_scratch = np.empty(c, dtype=np.int32)
         size = 2 * r + 1
         self.windows = np.zeros((e * n, size * size), dtype=np.float32)
         self.window_at = np.full((e, n), -1, dtype=np.int32)
@@ -90,7 +105,7 @@ class MAPFWorld:
         # the window size as the length of a tuple: numba compiles the observation kernels once
         # per size with constant loop bounds (fully unrolled rows), and caches them
         self._window = (0,) * size
-        self.agent_grid = np.zeros((e, padded_cells), dtype=np.float32)
+        self.agent_grid = np.zeros((e, self.padded_cells), dtype=np.float32)
         self.agent_mark = np.full((e, n), -1, dtype=np.int32)
         self.targets = np.zeros((e, n), dtype=np.int32)
         self.flags = np.zeros((e, n), dtype=np.int8)
@@ -107,18 +122,108 @@ class MAPFWorld:
         self.env_done = np.zeros(e, dtype=np.bool_)
         self.all_envs = np.ones(e, dtype=np.bool_)
         self.instances: list[Instance | None] = [None] * e
+        # checkpoint sequences (one per agent until load() says otherwise)
+        self.task_cells = np.zeros((e, n), dtype=np.int32)
+        self.task_start = np.tile(np.arange(n, dtype=np.int64), (e, 1))
+        self.task_len = np.ones((e, n), dtype=np.int32)
+        self.task_cap = np.ones((e, n), dtype=np.int32)
+        self.task_cursor = np.zeros((e, n), dtype=np.int32)
+        self.visits = np.zeros((e, n), dtype=np.int32)
+        self.task_key = np.zeros(e, dtype=np.uint64)
+        self.task_flags = np.zeros(e, dtype=np.int64)
+        self.lifelong = bool(lifelong)
+        self._tables_stale = True
+        if pools is None:
+            pools = (np.zeros(1, dtype=np.int32), np.zeros(1, dtype=np.int64))
+        self.pool_cells, self.pool_offsets = pools
+        self.generate = self.lifelong and self.pool_offsets.shape[0] > 1
+        #: whether the step kernel runs the checkpoint rule (False: one goal per agent,
+        #: one-shot; the kernel's specialisation without it is the old, faster one)
+        self.has_tasks = bool(has_tasks or self.lifelong or self.pool_offsets.shape[0] > 1)
 
     # -- episodes -------------------------------------------------------------------------------
-    def load(self, env_index: int, instance: Instance) -> None:
-        """Start env ``env_index``'s episode from ``instance`` (starts, goals, distance tables)."""
-        if self.instances[env_index] is not instance:  # a replayed instance keeps its tables
-            self._load_tables(env_index, instance)
+    def load(self, env_index: int, instance: Instance,
+             sequences: tuple[np.ndarray, np.ndarray] | None = None, key: int = 0,
+             count: int = 1) -> None:
+        """Start env ``env_index``'s episode from ``instance`` (starts, first goals, tables).
+
+        Checkpoints: ``sequences = (cells, offsets)`` (flat, explicit; agent ``i``'s first
+        checkpoint must be ``instance.goals[i]``), else with a goal source ``count`` per agent
+        (``instance.goals`` first, then generated from ``key``), else one per agent, the goal.
+        """
+        if self.distances is not None and instance._heuristics \
+                and not np.array_equal(self.table_goal[env_index], instance.goals):
+            self._load_tables(env_index, instance)  # already computed by validation: copy them
         self.window_at[env_index] = -1
         kernels.load_env_kernel(env_index, instance.starts, instance.goals, self.positions,
                                 self.goals, self.active, self.at_goal, self.occupancy,
                                 self.headings, self.step_count, self.num_on_goal,
                                 self.returns)
+        self._load_tasks(env_index, instance.goals, sequences, int(key), int(count))
         self.instances[env_index] = instance
+
+    def _load_tasks(self, e: int, goals: np.ndarray, sequences: tuple | None, key: int,
+                    count: int) -> None:
+        n = self.num_agents
+        self.task_key[e] = np.uint64(key)
+        self.task_cursor[e] = 0
+        self.visits[e] = 0
+        self.task_flags[e] = 0
+        self._tables_stale = True
+        if sequences is not None:
+            cells, offsets = sequences
+            self._ensure_task_room(int(cells.shape[0]))
+            self.task_cells[e, :cells.shape[0]] = cells
+            self.task_start[e] = offsets[:-1]
+            self.task_len[e] = np.diff(offsets)
+            self.task_cap[e] = self.task_len[e]
+            return
+        if self.pool_offsets.shape[0] > 1:
+            cap = max(tasks.GENERATED_CAPACITY, 2 * count)
+            if self.lifelong:
+                cap = max(cap, int(self.task_cap.max(initial=0)))
+            self._ensure_task_room(n * cap)
+            tasks.fill_generated_kernel(np.uint64(key), goals, count, cap, self.pool_cells,
+                                        self.pool_offsets, self.task_cells[e])
+            self.task_start[e] = np.arange(n, dtype=np.int64) * cap
+            self.task_len[e] = count
+            self.task_cap[e] = cap
+            return
+        self._ensure_task_room(n)
+        self.task_cells[e, :n] = goals
+        self.task_start[e] = np.arange(n, dtype=np.int64)
+        self.task_len[e] = 1
+        self.task_cap[e] = 1
+
+    def _ensure_task_room(self, size: int) -> None:
+        if self.task_cells.shape[1] < size:
+            grown = np.zeros((self.num_envs, size), dtype=np.int32)
+            grown[:, :self.task_cells.shape[1]] = self.task_cells
+            self.task_cells = grown
+
+    def _grow_tasks(self) -> None:
+        """Double the per-agent capacity of the envs whose generated slices filled up."""
+        for e in np.flatnonzero(self.task_flags & 1):
+            n = self.num_agents
+            cap = int(self.task_cap[e].max())
+            new = 2 * cap
+            self._ensure_task_room(n * new)
+            old = self.task_cells[e, :n * cap].reshape(n, cap).copy()
+            view = self.task_cells[e, :n * new].reshape(n, new)
+            view[:, :cap] = old
+            self.task_start[e] = np.arange(n, dtype=np.int64) * new
+            self.task_cap[e] = new
+
+    def task_state(self, env_index: int = 0):
+        """The packed :class:`~mapf_env.envs.tasks.TaskState` of env ``env_index`` (copies)."""
+        lengths = self.task_len[env_index].astype(np.int64)
+        offsets = np.zeros(self.num_agents + 1, dtype=np.int64)
+        np.cumsum(lengths, out=offsets[1:])
+        starts = self.task_start[env_index]
+        idx = np.repeat(starts - offsets[:-1], lengths) + np.arange(offsets[-1])
+        return tasks.TaskState(cells=self.task_cells[env_index, idx].astype(np.int32),
+                               offsets=offsets.astype(np.int32),
+                               cursor=self.task_cursor[env_index].astype(np.int32))
 
     def clear_outputs(self, env_index: int | None = None) -> None:
         """Zero the last-step outputs (flags, rewards) of one env, or of all.
@@ -136,6 +241,22 @@ class MAPFWorld:
         kernels.load_tables_kernel(instance.heuristics(), grid.height, grid.width, self.radius,
                                    self.table_unreachable, self._dist_rows, self._dist_cols,
                                    env_index * self.num_agents)
+        self.table_goal[env_index] = instance.goals
+
+    def _ensure_tables(self) -> None:
+        """Allocate the padded distance tables (first observation); rows fill lazily."""
+        if self.distances is not None:
+            return
+        e, n, p = self.num_envs, self.num_agents, self.padded_cells
+        self.distances = np.full((e, n, p), self.table_unreachable, dtype=self.table_dtype)
+        self.distances_t = np.full_like(self.distances, self.table_unreachable)
+        self._dist_rows = self.distances.reshape(e * n, p)
+        self._dist_cols = self.distances_t.reshape(e * n, p)
+        self.table_goal[:] = -1
+        self._tables_stale = True
+        for k, inst in enumerate(self.instances):
+            if inst is not None and inst._heuristics:
+                self._load_tables(k, inst)
 
     # -- dynamics -------------------------------------------------------------------------------
     def step(self, actions: np.ndarray, env_mask: np.ndarray | None = None) -> None:
@@ -150,9 +271,21 @@ class MAPFWorld:
             self.occupancy, self.claims, self.targets, self.flags, self.stack, self.invalid,
             self.collided, self.headings, self.rewards, self.reached, self.terminated,
             self.truncated, self.step_count, self.num_on_goal, self.returns, self.weights,
-            self.config.remove_on_goal, self.max_cycles, mask, self.env_done)
+            self.config.remove_on_goal, self.max_cycles, mask, self.env_done, self._task_args())
         if bad >= 0:
             self._bad_action(actions, bad)
+        if self.has_tasks and self.task_flags.any():
+            if (self.task_flags & 1).any():
+                self._grow_tasks()
+            self._tables_stale = True
+            self.task_flags[:] = 0
+
+    def _task_args(self) -> tuple | None:
+        if not self.has_tasks:
+            return None
+        return (self.task_cells, self.task_start, self.task_len, self.task_cap, self.task_cursor,
+                self.visits, self.task_key, self.pool_cells, self.pool_offsets, self.generate,
+                self.lifelong, self.task_flags)
 
     def step_observe(self, actions: np.ndarray, env_mask: np.ndarray, obs_out: np.ndarray,
                      mask_out: np.ndarray) -> bool:
@@ -161,15 +294,25 @@ class MAPFWorld:
         Returns False, having observed nothing, when an episode ended or an agent was removed
         in the step (the caller finishes those rows first). One kernel call in all.
         """
+        if self.has_tasks:   # goals may change inside the step: observe after refreshing
+            self.step(actions, env_mask)
+            if self.env_done.any() or (self.config.remove_on_goal and self.reached.any()):
+                return False
+            self.observe(obs_out)
+            self.action_masks(mask_out)
+            return True
+        self._ensure_tables()
+        self._refresh_tables()
         code = kernels.step_observe_kernel(
             self.neighbors, actions, self.positions, self.goals, self.active, self.at_goal,
             self.occupancy, self.claims, self.targets, self.flags, self.stack, self.invalid,
             self.collided, self.headings, self.rewards, self.reached, self.terminated,
             self.truncated, self.step_count, self.num_on_goal, self.returns, self.weights,
             self.config.remove_on_goal, self.max_cycles, env_mask, self.env_done,
-            self.blocked_pad, self.agent_grid, self.agent_mark, self._dist_rows, self._dist_cols,
-            self.geometry, self.padded_width, self.windows, self.window_at, self._window,
-            self.all_envs, obs_out.reshape(obs_out.shape[0], -1), mask_out)
+            self.blocked_pad, self.agent_grid, self.agent_mark,
+            self._dist_rows, self._dist_cols, self.geometry, self.padded_width, self.windows,
+            self.window_at, self._window, self.all_envs, obs_out.reshape(obs_out.shape[0], -1),
+            mask_out)
         if code >= 0:
             self._bad_action(actions, code)
         return code == -1
@@ -188,6 +331,8 @@ class MAPFWorld:
         Only envs in ``env_mask`` (default all) are written; other rows of those envs are zeroed
         when ``zero_others``, else kept.
         """
+        self._ensure_tables()
+        self._refresh_tables()
         kernels.observe_kernel(self.blocked_pad, self.agent_grid, self.agent_mark,
                                self._dist_rows, self._dist_cols, self.geometry,
                                self.padded_width, self.positions, self.goals, self.active,
@@ -196,6 +341,16 @@ class MAPFWorld:
                                self.all_envs if env_mask is None else env_mask, zero_others,
                                out.reshape(out.shape[0], -1))
         return out
+
+    def _refresh_tables(self) -> None:
+        """Bring the padded tables to the current goals (after a reset or a visit)."""
+        if not self._tables_stale:
+            return
+        grid = self.config.grid
+        kernels.refresh_tables(self.goals, self.neighbors, self.table_goal, self._bfs_scratch,
+                               grid.height, grid.width, self.radius, self.table_unreachable,
+                               self._dist_rows, self._dist_cols, self.window_at)
+        self._tables_stale = False
 
     def action_masks(self, out: np.ndarray) -> np.ndarray:
         """Fill ``out`` (``(E*N, 5)`` int8) with the wall-only action masks."""
@@ -211,8 +366,11 @@ class MAPFWorld:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         rows = self.num_envs * self.num_agents
-        self._dist_rows = self.distances.reshape(rows, -1)
-        self._dist_cols = self.distances_t.reshape(rows, -1)
+        if self.distances is None:
+            self._dist_rows = self._dist_cols = np.zeros((0, 0), dtype=self.table_dtype)
+        else:
+            self._dist_rows = self.distances.reshape(rows, -1)
+            self._dist_cols = self.distances_t.reshape(rows, -1)
 
     # -- views ----------------------------------------------------------------------------------
     def current_instance(self, env_index: int, agents: np.ndarray | None = None,
