@@ -171,6 +171,16 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="number of robots (after --buckets: the first N of those rows)")
     p.add_argument("--buckets", default=None,
                    help="scenario buckets to use, e.g. 0-9 or 0-2,5 (the thesis's selection)")
+    p.add_argument("--tasks", default=None,
+                   help="a task file (starts + checkpoint sequences, docs/lifelong.md) instead "
+                        "of --scen")
+    p.add_argument("--goals", choices=("random", "warehouse"), default=None,
+                   help="generated goals (seeded by --seed) instead of the scenario's")
+    p.add_argument("--checkpoints", type=int, default=1,
+                   help="generated goals per robot at reset, with --goals (default: 1)")
+    p.add_argument("--task-mode", choices=("one_shot", "lifelong"), default="one_shot",
+                   help="one_shot: done when every checkpoint is visited; lifelong: new goals "
+                        "until --max-cycles (default: one_shot)")
     p.add_argument("--policy", default="pbs",
                    help=f"one of {', '.join(policy_choices())} (planners take options: "
                         "cbs:heuristic=wdg:symmetry=true), or a trained model file "
@@ -224,7 +234,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on
-                                obs_radius=getattr(policy, "obs_radius", 5))
+                                obs_radius=getattr(policy, "obs_radius", 5),
+                                tasks=args.tasks, goals=args.goals,
+                                num_checkpoints=args.checkpoints, task_mode=args.task_mode)
     hooks: dict[str, Any] = {}
     trajectory_log = None
     if args.render:
@@ -233,7 +245,8 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         trajectory_log = TrajectoryLog(policy)
         hooks = {"on_reset": trajectory_log.on_reset, "on_step": trajectory_log.on_step}
-    scenario = Path(args.scen).stem if args.scen else "generated"
+    scenario = (Path(args.scen).stem if args.scen else Path(args.tasks).stem if args.tasks
+                else "generated")
     selection = f"buckets {args.buckets}" if args.buckets else "first-n"
     try:
         with progress_bar(args.max_cycles, policy.name, enabled=not args.no_progress,

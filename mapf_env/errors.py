@@ -38,6 +38,11 @@ class ScenarioError(_FileError):
     """A ``.scen`` file that is malformed, or that does not fit the map or the selection."""
 
 
+class TaskFileError(_FileError):
+    """A task file (starts and checkpoint sequences, :mod:`mapf_env.maps.taskfile`) that is
+    malformed or does not fit the map."""
+
+
 class InstanceError(MapfEnvError):
     """An :class:`~mapf_env.core.instance.Instance` that is not a valid MAPF instance."""
 
@@ -77,4 +82,5 @@ __all__ = [
     "PlannerError",
     "RenderError",
     "ScenarioError",
+    "TaskFileError",
 ]

@@ -321,6 +321,47 @@ def advance_env(pos, goals, active, cells, start, length, cap, cursor, visits, k
     return (1 if full else 0) | (2 if changed else 0)
 
 
+
+
+def generate_tasks(grid: GridMap, num_agents: int, num_checkpoints: int, *,
+                   source: str = "random", seed: int | None = None, name: str = ""):
+    """A :class:`~mapf_env.maps.taskfile.TaskSet` of generated starts and checkpoints.
+
+    Starts are drawn like the env's (uniform without replacement over the largest component,
+    ``numpy.random.default_rng(seed)``), and each agent's ``num_checkpoints`` goals come from
+    ``source`` (``"random"`` or ``"warehouse"``) with the rules of the module docstring, so
+    ``parallel_env(grid, None, tasks=generate_tasks(..., seed=s))`` replays what
+    ``parallel_env(grid, None, num_agents=..., goals=source, num_checkpoints=...)`` draws at
+    ``reset(seed=s)``.
+    """
+    from mapf_env.maps.taskfile import TaskSet
+
+    if source not in ("random", "warehouse"):
+        raise EnvConfigError(f"expected source 'random' or 'warehouse', found {source!r}")
+    labels = grid.components()
+    counts = np.bincount(labels[labels >= 0])
+    component = np.flatnonzero(labels == int(np.argmax(counts))).astype(np.int32)
+    if not 1 <= int(num_agents) <= component.size:
+        raise EnvConfigError(f"expected 1 to {component.size} agents, found {num_agents}")
+    if int(num_checkpoints) < 1:
+        raise EnvConfigError(f"expected num_checkpoints >= 1, found {num_checkpoints}")
+    pools = (random_pools(grid, component) if source == "random"
+             else warehouse_pools(grid, component))
+    rng = np.random.default_rng(seed)
+    starts = rng.choice(component, size=int(num_agents), replace=False).astype(np.int32)
+    key = int(rng.integers(0, 2**63, dtype=np.int64))
+    first = np.empty(int(num_agents), dtype=np.int32)
+    first_goals_kernel(np.uint64(key), starts, pools[0], pools[1], first)
+    cap = int(num_checkpoints)
+    cells = np.empty(int(num_agents) * cap, dtype=np.int32)
+    fill_generated_kernel(np.uint64(key), first, cap, cap, pools[0], pools[1], cells)
+    coords = grid.coords(cells).reshape(int(num_agents), cap, 2).astype(np.int64)
+    return TaskSet(map_name=(grid.name or "map") + ".map", height=grid.height,
+                   width=grid.width, starts=grid.coords(starts).astype(np.int64),
+                   sequences=list(coords), name=name or f"{grid.name or 'map'}-{source}")
+
+
 __all__ = ["GENERATED_CAPACITY", "GOAL_SOURCES", "TASK_MODES", "TaskState", "advance_env",
-           "component_of", "draw_goal", "explicit_sequences", "random_pools", "warehouse_cells",
+           "component_of", "draw_goal", "explicit_sequences", "generate_tasks", "random_pools",
+           "warehouse_cells",
            "warehouse_pools"]

@@ -271,7 +271,8 @@ class MAPFWorld:
             self.occupancy, self.claims, self.targets, self.flags, self.stack, self.invalid,
             self.collided, self.headings, self.rewards, self.reached, self.terminated,
             self.truncated, self.step_count, self.num_on_goal, self.returns, self.weights,
-            self.config.remove_on_goal, self.max_cycles, mask, self.env_done, self._task_args())
+            self.config.remove_on_goal, self.max_cycles, mask, self.env_done,
+            self._task_args() if self.has_tasks else None)
         if bad >= 0:
             self._bad_action(actions, bad)
         if self.has_tasks and self.task_flags.any():
@@ -301,8 +302,8 @@ class MAPFWorld:
             self.observe(obs_out)
             self.action_masks(mask_out)
             return True
-        self._ensure_tables()
-        self._refresh_tables()
+        if self._tables_stale:
+            self._refresh_tables()
         code = kernels.step_observe_kernel(
             self.neighbors, actions, self.positions, self.goals, self.active, self.at_goal,
             self.occupancy, self.claims, self.targets, self.flags, self.stack, self.invalid,
@@ -331,8 +332,8 @@ class MAPFWorld:
         Only envs in ``env_mask`` (default all) are written; other rows of those envs are zeroed
         when ``zero_others``, else kept.
         """
-        self._ensure_tables()
-        self._refresh_tables()
+        if self._tables_stale:
+            self._refresh_tables()
         kernels.observe_kernel(self.blocked_pad, self.agent_grid, self.agent_mark,
                                self._dist_rows, self._dist_cols, self.geometry,
                                self.padded_width, self.positions, self.goals, self.active,
@@ -343,9 +344,9 @@ class MAPFWorld:
         return out
 
     def _refresh_tables(self) -> None:
-        """Bring the padded tables to the current goals (after a reset or a visit)."""
-        if not self._tables_stale:
-            return
+        """Allocate the padded tables if needed and bring them to the current goals (after a
+        reset or a visit)."""
+        self._ensure_tables()
         grid = self.config.grid
         kernels.refresh_tables(self.goals, self.neighbors, self.table_goal, self._bfs_scratch,
                                grid.height, grid.width, self.radius, self.table_unreachable,

@@ -17,23 +17,29 @@ from mapf_env.maps.movingai import (
 )
 from mapf_env.maps.octile import octile_distances, octile_lengths
 from mapf_env.maps.resolve import load_map, load_scenario, resolve_map, resolve_scenario
+from mapf_env.maps.taskfile import TaskSet, format_tasks, load_tasks, parse_tasks, write_tasks
 
 __all__ = [
+    "TaskSet",
     "WarehouseSpec",
     "builtin_map",
     "empty",
     "format_map",
     "format_scenario",
+    "format_tasks",
     "load_map",
     "load_scenario",
+    "load_tasks",
     "octile_distances",
     "octile_lengths",
     "parse_map",
     "parse_scenario",
+    "parse_tasks",
     "random_map",
     "resolve_map",
     "resolve_scenario",
     "warehouse",
     "write_map",
     "write_scenario",
+    "write_tasks",
 ]
