@@ -173,7 +173,7 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="scenario buckets to use, e.g. 0-9 or 0-2,5 (the thesis's selection)")
     p.add_argument("--policy", default="pbs",
                    help=f"one of {', '.join(policy_choices())} (planners take options: "
-                        "cbs:heuristic=wdg:symmetry=true), or a trained model file "
+                        "cbs:heuristic=wdg:reasoning=target+corridor), or a trained model file "
                         "(*.zip, needs the rl extra) (default: pbs)")
     _add_planning_options(p, time_limit=60.0)
     p.add_argument("--seed", type=int, default=None,
@@ -275,7 +275,7 @@ def _configure_bench_thesis(p: argparse.ArgumentParser) -> None:
                         + ",".join(map(str, THESIS_AGENT_COUNTS)) + ")")
     p.add_argument("--planners", type=_name_list, default=list(THESIS_PLANNERS),
                    help="comma-separated planners, each optionally with options, e.g. "
-                        "pbs,cbs:heuristic=wdg:symmetry=true (default: pbs,cbs)")
+                        "pbs,cbs:heuristic=wdg:reasoning=all (default: pbs,cbs)")
     _add_planning_options(p, time_limit=60.0)
     p.add_argument("--max-cycles", type=int, default=512, help="episode limit (default: 512)")
     p.add_argument("--keep-going", action="store_true",

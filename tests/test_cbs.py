@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import os
-import time
 
 import numpy as np
 import pytest
@@ -19,9 +18,12 @@ from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners import CBS, make_planner
-from mapf_env.planners.base import path_costs
+from mapf_env.planners.base import Deadline, path_costs
 from mapf_env.planners.conflicts import all_conflicts
 from mapf_env.planners.validate import sum_of_costs, validate_solution
+
+#: No wall-clock limit: tests decide by node limits (``max_nodes``), never by the clock.
+NO_CLOCK = float("inf")
 
 #: Benchmark-sized tests run only with MAPF_ENV_SLOW=1 (they take tens of seconds).
 SLOW = pytest.mark.skipif(os.environ.get("MAPF_ENV_SLOW") != "1",
@@ -93,9 +95,7 @@ def _warm_up():
     CBS(heuristic="none").solve(inst)
 
 
-ICBS = {"heuristic": "none", "target_reasoning": False, "corridor_reasoning": False,
-        "corridor_target_reasoning": False,
-        "rectangle_reasoning": False, "disjoint_splitting": False}
+ICBS = {"heuristic": "none", "reasoning": (), "disjoint_splitting": False}
 PLAIN = {**ICBS, "prioritize_conflicts": False, "bypass": False}
 
 
@@ -103,7 +103,7 @@ PLAIN = {**ICBS, "prioritize_conflicts": False, "bypass": False}
 @pytest.mark.parametrize(("scen", "num_agents", "soc"), REFERENCE_SOC)
 def test_cbs__reference_optimal_soc(scen, num_agents, soc, config):
     inst = _warehouse_instance(scen, num_agents)
-    result = CBS(**({} if config == "default" else ICBS)).solve(inst, time_limit=60.0)
+    result = CBS(**({} if config == "default" else ICBS)).solve(inst, time_limit=NO_CLOCK)
     assert result.status == "solved"
     check_result(inst, result, soc)
 
@@ -112,14 +112,14 @@ def test_cbs__reference_optimal_soc(scen, num_agents, soc, config):
 @pytest.mark.parametrize("scen", ["even-1", "even-2", "even-3", "even-4", "even-5"])
 def test_cbs__default_solves_every_warehouse_instance_at_100_agents(scen):
     inst = _warehouse_instance(scen, 100)
-    result = CBS().solve(inst, time_limit=60.0)
+    result = CBS().solve(inst, time_limit=NO_CLOCK)
     assert result.status == "solved"
     check_result(inst, result, 9782 if scen == "even-1" else None)
 
 
 def test_cbs__default_matches_reference_at_100_agents():
     inst = _warehouse_instance("even-1", 100)
-    result = CBS().solve(inst, time_limit=60.0)
+    result = CBS().solve(inst, time_limit=NO_CLOCK)
     check_result(inst, result, 9782)
 
 
@@ -127,7 +127,7 @@ def test_cbs__default_matches_reference_at_100_agents():
 @given(tiny_instances())
 def test_cbs__matches_joint_space_brute_force(instance):
     expected = joint_optimal_soc(instance)
-    result = CBS(max_nodes=3000, **ICBS).solve(instance, time_limit=20.0)
+    result = CBS(max_nodes=3000, **ICBS).solve(instance, time_limit=NO_CLOCK)
     if expected is None:
         assert result.status == "infeasible"
     elif result.status == "node_limit":
@@ -144,7 +144,7 @@ def test_cbs__solves_most_tiny_instances_within_a_small_node_budget():
     outcomes = []
     for _ in range(100):
         instance = random_tiny_instance(rng)
-        result = CBS(max_nodes=3000, **ICBS).solve(instance, time_limit=20.0)
+        result = CBS(max_nodes=3000, **ICBS).solve(instance, time_limit=NO_CLOCK)
         expected = joint_optimal_soc(instance)
         if result.status == "solved":
             assert result.stats.sum_of_costs == expected
@@ -221,26 +221,29 @@ def test_cbs__agent_on_its_goal_costs_zero_or_steps_aside():
 
 
 @pytest.mark.parametrize("config", ["default", "icbs"])
-def test_cbs__timeout_is_honoured(config):
-    # neither configuration solves these within seconds (ICBS: not even in a minute)
+def test_cbs__timeout_is_honoured(config, monkeypatch):
+    # the deadline expires at its 30th check, however fast the machine is: the search stops
+    # with status "timeout" (how closely a real limit is kept is a benchmark number,
+    # benchmarks/planners.py, not a unit-test assertion)
     inst = _warehouse_instance("even-2" if config == "default" else "even-1",
                                150 if config == "default" else 100)
-    t0 = time.perf_counter()
-    result = CBS(**({} if config == "default" else ICBS)).solve(inst, time_limit=0.5)
-    elapsed = time.perf_counter() - t0
+    checks = {"n": 0}
+
+    def expired(self) -> bool:
+        checks["n"] += 1
+        return checks["n"] > 30
+
+    monkeypatch.setattr(Deadline, "expired", expired)
+    result = CBS(**({} if config == "default" else ICBS)).solve(inst, time_limit=NO_CLOCK)
     assert result.status == "timeout"
-    # stops at the limit and never hangs; the bound is loose because CI machines are shared
-    # (a 1.3x overshoot showed up on a loaded 2-core run). How closely the limit is kept is a
-    # benchmark number (benchmarks/planners.py), not a unit-test assertion.
-    assert 0.5 <= elapsed < 1.5
-    assert 0.5 <= result.stats.runtime_s < 1.5
+    assert checks["n"] == 31  # it stops at the first expired check
     check_result(inst, result)
     assert result.stats.lower_bound >= int(inst.shortest_path_lengths().sum())
 
 
 def test_cbs__node_limit():
     inst = _warehouse_instance("even-1", 100)
-    result = CBS(max_nodes=20, **ICBS).solve(inst, time_limit=30.0)
+    result = CBS(max_nodes=20, **ICBS).solve(inst, time_limit=NO_CLOCK)
     assert result.status == "node_limit"
     assert 20 <= result.stats.hl_generated <= 22
     check_result(inst, result)
@@ -313,17 +316,16 @@ OPTION_SETS = [
     {"heuristic": "cg"},
     {"heuristic": "dg"},
     {"heuristic": "wdg"},
-    {"target_reasoning": True},
-    {"corridor_reasoning": True},
+    {"reasoning": ("target",)},
+    {"reasoning": ("corridor",)},
     {"disjoint_splitting": True},
-    {"heuristic": "wdg", "target_reasoning": True, "corridor_reasoning": True},
-    {"heuristic": "wdg", "target_reasoning": True, "corridor_reasoning": True,
-     "disjoint_splitting": True},
-    {"heuristic": "cg", "prioritize_conflicts": False, "bypass": False, "target_reasoning": True},
-    {"rectangle_reasoning": True},
-    {"heuristic": "wdg", "symmetry": True},
-    {"heuristic": "wdg", "symmetry": True, "disjoint_splitting": True},
-    {"heuristic": "dg", "symmetry": True, "disjoint_splitting": True},  # the default
+    {"heuristic": "wdg", "reasoning": ("target", "corridor")},
+    {"heuristic": "wdg", "reasoning": ("target", "corridor"), "disjoint_splitting": True},
+    {"heuristic": "cg", "prioritize_conflicts": False, "bypass": False, "reasoning": ("target",)},
+    {"reasoning": ("rectangle",)},
+    {"heuristic": "wdg", "reasoning": "all"},
+    {"heuristic": "wdg", "reasoning": "all", "disjoint_splitting": True},
+    {"heuristic": "dg", "reasoning": "all", "disjoint_splitting": True},  # the default
 ]
 
 
@@ -332,7 +334,7 @@ OPTION_SETS = [
 @given(instance=tiny_instances())
 def test_cbs__every_option_set_keeps_the_brute_force_optimum(options, instance):
     expected = joint_optimal_soc(instance)
-    result = CBS(max_nodes=2000, **{**ICBS, **options}).solve(instance, time_limit=20.0)
+    result = CBS(max_nodes=2000, **{**ICBS, **options}).solve(instance, time_limit=NO_CLOCK)
     if expected is None:
         assert result.status == "infeasible"
         return
@@ -343,16 +345,16 @@ def test_cbs__every_option_set_keeps_the_brute_force_optimum(options, instance):
         check_result(instance, result, expected)
 
 
-@pytest.mark.parametrize("options", [{"rectangle_reasoning": True},
-                                     {"heuristic": "wdg", "symmetry": True},
-                                     {"heuristic": "dg", "symmetry": True,
+@pytest.mark.parametrize("options", [{"reasoning": ("rectangle",)},
+                                     {"heuristic": "wdg", "reasoning": "all"},
+                                     {"heuristic": "dg", "reasoning": "all",
                                       "disjoint_splitting": True}],
                          ids=["rectangle", "wdg+symmetry", "dg+symmetry+disjoint"])
 @settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(instance=crossing_instances())
 def test_cbs__rectangle_reasoning_keeps_the_optimum_on_crossing_agents(options, instance):
     expected = joint_optimal_soc(instance, max_states=3_000_000)
-    result = CBS(max_nodes=3000, **{**ICBS, **options}).solve(instance, time_limit=20.0)
+    result = CBS(max_nodes=3000, **{**ICBS, **options}).solve(instance, time_limit=NO_CLOCK)
     check_against_optimum(instance, result, expected)
 
 
@@ -363,7 +365,7 @@ def test_cbs__rectangle_reasoning_solves_a_forced_crossing_in_a_few_nodes():
     inst = Instance(grid, np.array([grid.cell_id(2, 0), grid.cell_id(0, 2)]),
                     np.array([grid.cell_id(5, 6), grid.cell_id(6, 5)]))
     plain = CBS(**ICBS).solve(inst)
-    smart = CBS(**{**ICBS, "rectangle_reasoning": True}).solve(inst)
+    smart = CBS(**{**ICBS, "reasoning": ("rectangle",)}).solve(inst)
     check_result(inst, plain, 19)
     check_result(inst, smart, 19)
     assert plain.stats.hl_generated > 100
@@ -372,7 +374,7 @@ def test_cbs__rectangle_reasoning_solves_a_forced_crossing_in_a_few_nodes():
     inst = Instance(big, np.array([big.cell_id(2, 0), big.cell_id(0, 2)]),
                     np.array([big.cell_id(9, 10), big.cell_id(10, 9)]))
     assert CBS(max_nodes=2000, **ICBS).solve(inst).status == "node_limit"
-    result = CBS(**{**ICBS, "rectangle_reasoning": True}).solve(inst)
+    result = CBS(**{**ICBS, "reasoning": ("rectangle",)}).solve(inst)
     check_result(inst, result, 35)
     assert result.stats.hl_generated <= 5
 
@@ -390,7 +392,7 @@ def test_cbs__corridor_reasoning_solves_a_head_on_corridor_in_a_few_nodes():
         ..@@@@@@@@..
     """, [(1, 0), (1, 11)], [(1, 11), (1, 0)])
     plain = CBS(feasibility_states=0, **ICBS).solve(inst)
-    smart = CBS(feasibility_states=0, **{**ICBS, "corridor_reasoning": True}).solve(inst)
+    smart = CBS(feasibility_states=0, **{**ICBS, "reasoning": ("corridor",)}).solve(inst)
     check_result(inst, plain, 32)
     check_result(inst, smart, 32)
     assert plain.stats.hl_generated > 1000
@@ -404,7 +406,7 @@ def test_cbs__target_reasoning_solves_a_late_passer_in_a_few_nodes():
         ....................
     """, [(0, 17), (1, 0)], [(1, 17), (1, 19)])
     plain = CBS(feasibility_states=0, **ICBS).solve(inst)
-    smart = CBS(feasibility_states=0, **{**ICBS, "target_reasoning": True}).solve(inst)
+    smart = CBS(feasibility_states=0, **{**ICBS, "reasoning": ("target",)}).solve(inst)
     check_result(inst, plain, 37)
     check_result(inst, smart, 37)
     assert plain.stats.hl_generated >= 30
@@ -414,7 +416,7 @@ def test_cbs__target_reasoning_solves_a_late_passer_in_a_few_nodes():
 @pytest.mark.parametrize("heuristic", ["cg", "dg", "wdg"])
 def test_cbs__heuristics_keep_reference_optimum_and_raise_the_root_bound(heuristic):
     inst = _warehouse_instance("even-1", 50)
-    result = CBS(heuristic=heuristic, target_reasoning=True, corridor_reasoning=True).solve(inst)
+    result = CBS(heuristic=heuristic, reasoning=("target", "corridor")).solve(inst)
     check_result(inst, result, 4822)
     assert result.stats.extra["root_soc"] + result.stats.extra["root_h"] <= 4822
 

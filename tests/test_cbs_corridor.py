@@ -1,28 +1,27 @@
-"""Corridor and corridor-target reasoning (mapf_env.planners.cbs_corridor): the optimum is kept
-with every option set on corridor-rich random instances, and hand-made corridors that make ICBS
-explode are solved in a few CT nodes."""
+"""Corridor and corridor-target reasoning (mapf_env.planners.cbs.corridor, .corridor_target): the
+optimum is kept with every option set on corridor-rich random instances, and hand-made corridors
+that make ICBS explode are solved in a few CT nodes."""
 
 from __future__ import annotations
 
 import pytest
 from cbs_reference import corridor_instances, joint_optimal_soc
 from hypothesis import HealthCheck, given, settings
-from test_cbs import ICBS, _ascii_instance, check_against_optimum, check_result
+from test_cbs import ICBS, NO_CLOCK, _ascii_instance, check_against_optimum, check_result
 
 from mapf_env.core.grid import GridMap
 from mapf_env.planners import CBS
-from mapf_env.planners.cbs_corridor import find_corridor
+from mapf_env.planners.cbs.corridor import find_corridor
 
 CORRIDOR_OPTIONS = [
-    {"corridor_reasoning": True},
-    {"corridor_target_reasoning": True},
-    {"corridor_reasoning": True, "corridor_target_reasoning": True},
-    {"target_reasoning": True, "corridor_target_reasoning": True},
-    {"target_reasoning": True, "corridor_reasoning": True, "corridor_target_reasoning": True,
-     "disjoint_splitting": True},
-    {"heuristic": "cg", "symmetry": True},
-    {"prioritize_conflicts": False, "bypass": False, "corridor_reasoning": True,
-     "corridor_target_reasoning": True},
+    {"reasoning": ("corridor",)},
+    {"reasoning": ("corridor_target",)},
+    {"reasoning": ("corridor", "corridor_target")},
+    {"reasoning": ("target", "corridor_target")},
+    {"reasoning": ("target", "corridor", "corridor_target"), "disjoint_splitting": True},
+    {"heuristic": "cg", "reasoning": "all"},
+    {"prioritize_conflicts": False, "bypass": False,
+     "reasoning": ("corridor", "corridor_target")},
     {},  # the default configuration
 ]
 
@@ -34,7 +33,7 @@ CORRIDOR_OPTIONS = [
 def test_cbs__corridor_options_keep_the_brute_force_optimum(options, instance):
     expected = joint_optimal_soc(instance, max_states=1_000_000)
     config = {**ICBS, **options} if options else {}
-    result = CBS(max_nodes=3000, **config).solve(instance, time_limit=20.0)
+    result = CBS(max_nodes=3000, **config).solve(instance, time_limit=NO_CLOCK)
     check_against_optimum(instance, result, expected)
 
 
@@ -52,7 +51,7 @@ def test_cbs__corridor_reasoning_splits_agents_starting_inside_a_corridor_in_a_f
     inst = _ascii_instance(AISLE, [(1, 6), (1, 4)], [(0, 0), (2, 10)])
     assert joint_optimal_soc(inst) == 25
     plain = CBS(feasibility_states=0, **ICBS).solve(inst)
-    smart = CBS(feasibility_states=0, **{**ICBS, "corridor_reasoning": True}).solve(inst)
+    smart = CBS(feasibility_states=0, **{**ICBS, "reasoning": ("corridor",)}).solve(inst)
     check_result(inst, plain, 25)
     check_result(inst, smart, 25)
     assert plain.stats.hl_generated > 1000
@@ -65,10 +64,10 @@ def test_cbs__corridor_target_reasoning_solves_a_goal_in_front_of_a_follower_in_
     # Target reasoning splits this one time step at a time.
     inst = _ascii_instance(AISLE, [(1, 5), (1, 6)], [(1, 4), (0, 0)])
     assert joint_optimal_soc(inst) == 18
-    for options in ({}, {"target_reasoning": True}, {"corridor_reasoning": True}):
+    for options in ({}, {"reasoning": ("target",)}, {"reasoning": ("corridor",)}):
         result = CBS(feasibility_states=0, max_nodes=3000, **{**ICBS, **options}).solve(inst)
         assert result.status == "node_limit"
-    for options in ({"corridor_target_reasoning": True}, {}):
+    for options in ({"reasoning": ("corridor_target",)}, {}):
         result = CBS(feasibility_states=0, **({**ICBS, **options} if options else {})).solve(inst)
         check_result(inst, result, 18)
         assert result.stats.hl_generated <= 5 and result.stats.extra["corridor_target"] == 1

@@ -11,7 +11,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from mapf_env.core.grid import GridMap
-from mapf_env.planners.cbs_heuristics import mdds_dependent, minimum_vertex_cover
+from mapf_env.planners.cbs.cover import minimum_vertex_cover
+from mapf_env.planners.cbs.dg import mdds_dependent
 from mapf_env.planners.mdd import build_mdd
 
 NO_ROWS = np.zeros((0, 5), dtype=np.int64)

@@ -553,8 +553,8 @@ def test_parse_planner_spec():
     from mapf_env.policies import parse_planner_spec
 
     assert parse_planner_spec("PBS") == ("pbs", {})
-    assert parse_planner_spec("cbs:heuristic=wdg:symmetry=true:max-nodes=5:w=1.5") == (
-        "cbs", {"heuristic": "wdg", "symmetry": True, "max_nodes": 5, "w": 1.5})
+    assert parse_planner_spec("cbs:heuristic=wdg:bypass=true:max-nodes=5:w=1.5") == (
+        "cbs", {"heuristic": "wdg", "bypass": True, "max_nodes": 5, "w": 1.5})
     with pytest.raises(MapfEnvError, match="key=value"):
         parse_planner_spec("cbs:wdg")
 
@@ -562,10 +562,10 @@ def test_parse_planner_spec():
 def test_make_policy__names_options_and_errors(tmp_path):
     from mapf_env.policies import make_policy
 
-    policy = make_policy("cbs:heuristic=wdg:symmetry=true", replan="once", time_limit=3.0)
+    policy = make_policy("cbs:heuristic=wdg:reasoning=target", replan="once", time_limit=3.0)
     assert isinstance(policy, ExpertPolicy) and policy.time_limit == 3.0
-    assert policy.planner.heuristic == "wdg" and policy.planner.target_reasoning
-    assert policy.name == "cbs:heuristic=wdg:symmetry=true/once"
+    assert policy.planner.heuristic == "wdg" and policy.planner.reasoning == ("target",)
+    assert policy.name == "cbs:heuristic=wdg:reasoning=target/once"
     assert make_policy("pbs").name == "pbs"
     assert isinstance(make_policy("random", seed=3), RandomPolicy)
     with pytest.raises(PlannerError, match="no_such_option"):

@@ -2,7 +2,7 @@
 
 * a planner name (``"pbs"``, ``"cbs"``, ``"pp"``, any name in
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
-  options after colons: ``"cbs:heuristic=wdg:symmetry=true"`` (values ``true``/``false``, ints,
+  options after colons: ``"cbs:heuristic=wdg:reasoning=target+corridor"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
 * ``"random"`` -> :class:`RandomPolicy`;
 * a path to a saved model (``*.zip``) -> ``mapf_env.rl.SB3Policy.load(path)`` (needs the ``rl``
@@ -56,7 +56,7 @@ def _value(text: str) -> Any:
 
 
 def parse_planner_spec(spec: str) -> tuple[str, dict[str, Any]]:
-    """``"cbs:heuristic=wdg:symmetry=true"`` -> ``("cbs", {"heuristic": "wdg", "symmetry": True})``.
+    """``"cbs:heuristic=wdg:bypass=false"`` -> ``("cbs", {"heuristic": "wdg", "bypass": False})``.
 
     Raises:
         MapfEnvError: an option without ``=``.
