@@ -75,7 +75,7 @@ def loaded(window, files):
     # CBS: optimal and complete on this tiny map, so the episode always ends.
     assert window.set_policy("CBS")
     assert window.set_time_limit(10.0)
-    window.steps_per_second = 20.0  # playback speed only; keeps the tests short
+    window.run.steps_per_second = 20.0  # playback speed only; keeps the tests short
     return window
 
 
@@ -84,6 +84,43 @@ def table(window) -> list[dict[str, str]]:
     from mapf_env.gui.session import TABLE_COLUMNS
 
     return [{c: model.cell_text(r, c) for c in TABLE_COLUMNS} for r in range(model.rowCount())]
+
+
+# -- blocking helpers: the window never blocks, the tests wait for its worker thread ---------
+def wait_until(condition, timeout: float) -> bool:
+    """Process Qt events until ``condition()`` holds; False if ``timeout`` seconds pass first
+    (a bound that keeps a broken run from hanging the suite, not a measurement)."""
+    import time
+
+    from PySide6.QtCore import QCoreApplication, QEventLoop
+
+    deadline = time.monotonic() + timeout
+    while not condition():
+        if time.monotonic() > deadline:
+            return False
+        QCoreApplication.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 20)
+        time.sleep(0.002)
+    QCoreApplication.processEvents()
+    return True
+
+
+def run_steps(window, n: int, wait: bool = True, timeout: float | None = None) -> int:
+    """Compute ``n`` more steps through the window's worker (as playing does); with ``wait``
+    wait for them and show the last one. Returns how many arrived (fewer when the episode ended
+    or failed)."""
+    s, run = window.session, window.run
+    before = s.last_step
+    if not run.compute(n) or not wait:
+        return 0
+    limit = timeout if timeout is not None else n * (s.time_limit + 5.0) + 30.0
+    wait_until(lambda: s.last_step >= before + n or s.done or run.worker is None, limit)
+    run.show(s.last_step)
+    return s.last_step - before
+
+
+def wait_idle(window, timeout: float = 30.0) -> bool:
+    """Until no animation runs and every requested step has arrived."""
+    return wait_until(lambda: window.run.idle, timeout)
 
 
 # -- files and selection ----------------------------------------------------------------------
@@ -107,12 +144,12 @@ def test_buckets_and_max_agents_change_the_robots_shown(loaded):
     assert len(table(loaded)) == 2
     assert loaded.set_max_agents(0)  # 0 = all of the buckets
     assert len(table(loaded)) == 3
-    assert loaded.bucket_edit.text() == "0,2" and loaded.max_agents_spin.value() == 0
+    assert loaded.controls.bucket_edit.text() == "0,2" and loaded.controls.max_agents_spin.value() == 0
 
 
 # -- running, stepping, selecting ---------------------------------------------------------------
 def test_run_steps_step_back_and_jump(loaded):
-    assert loaded.run_steps(3) == 3
+    assert run_steps(loaded, 3) == 3
     assert loaded.step == 3 and loaded.session.last_step == 3
     positions3 = [r["position"] for r in table(loaded)]
     assert loaded.step_back()
@@ -120,10 +157,10 @@ def test_run_steps_step_back_and_jump(loaded):
     grid = loaded.session.instance.grid
     expected = [f"({r},{c})" for r, c in grid.coords(loaded.session.history[2])]
     assert [r["position"] for r in table(loaded)] == expected
-    assert loaded.step_label.text().startswith("step 2 / 3")
+    assert loaded.controls.step_label.text().startswith("step 2 / 3")
     assert loaded.jump_to(0)
     assert [r["position"] for r in table(loaded)] == [r["start"] for r in table(loaded)]
-    assert loaded.step_forward() and loaded.wait_idle()
+    assert loaded.step_forward() and wait_idle(loaded)
     assert loaded.step == 1
     assert loaded.jump_to(3)
     assert [r["position"] for r in table(loaded)] == positions3
@@ -134,14 +171,14 @@ def test_run_steps_step_back_and_jump(loaded):
 
 def test_step_forward_at_the_end_computes_a_step(loaded):
     assert loaded.step_forward()
-    assert loaded.wait_idle(30)
+    assert wait_idle(loaded, 30)
     assert loaded.step == 1 and loaded.session.last_step == 1
-    assert loaded.jump_to(3) and loaded.wait_idle(30)
+    assert loaded.jump_to(3) and wait_idle(loaded, 30)
     assert loaded.step == 3 and loaded.session.last_step == 3
 
 
 def test_select_robot_highlights_goal_and_row(loaded):
-    loaded.run_steps(1)
+    run_steps(loaded, 1)
     assert loaded.select_robot(3)
     assert loaded.selected == 3
     assert loaded.selected_goal == (3, 0)
@@ -179,7 +216,7 @@ def test_selected_goal_is_drawn_highlighted(loaded):
 
 def test_episode_to_the_end_table_sums_to_the_records_soc(loaded):
     assert loaded.start()
-    assert loaded._wait(lambda: loaded.session.record is not None and not loaded.playing, 60)
+    assert wait_until(lambda: loaded.session.record is not None and not loaded.run.playing, 60)
     record = loaded.session.record
     assert record.success
     assert loaded.step == loaded.session.last_step == record.num_steps
@@ -200,12 +237,12 @@ def test_episode_to_the_end_table_sums_to_the_records_soc(loaded):
 
 
 def test_reset_and_clear_keep_or_drop_chart_lines(loaded):
-    loaded.run_steps(2)
+    run_steps(loaded, 2)
     loaded.reset()
     assert loaded.step == 0 and loaded.session.last_step == 0
     assert [r["position"] for r in table(loaded)] == [r["start"] for r in table(loaded)]
     assert loaded.set_policy("pp")
-    loaded.run_steps(2)
+    run_steps(loaded, 2)
     loaded.refresh_charts()
     assert sorted(loaded.charts.main.series(0)) == ["CBS #1", "Prioritized (PP) #2"]
     loaded.clear()
@@ -215,22 +252,22 @@ def test_reset_and_clear_keep_or_drop_chart_lines(loaded):
 def test_stop_pauses_and_start_resumes(loaded):
     assert loaded.set_policy("random")
     assert loaded.start()
-    assert loaded._wait(lambda: loaded.step >= 2, 30)
+    assert wait_until(lambda: loaded.step >= 2, 30)
     loaded.stop()
-    assert not loaded.playing and loaded.start_button.text() == "Start Sim"
-    loaded.wait_idle(10)
+    assert not loaded.run.playing and loaded.controls.start_button.text() == "Start Sim"
+    wait_idle(loaded, 10)
     frozen = loaded.session.last_step
-    loaded._wait(lambda: False, 0.3)  # events flow, nothing advances
+    wait_until(lambda: False, 0.3)  # events flow, nothing advances
     assert loaded.session.last_step == frozen
     loaded.toggle_run()
-    assert loaded.playing
-    loaded._wait(lambda: loaded.session.last_step > frozen, 30)
+    assert loaded.run.playing
+    wait_until(lambda: loaded.session.last_step > frozen, 30)
     assert loaded.session.last_step > frozen
     loaded.stop()
 
 
 def test_path_overlay_and_zoom(loaded):
-    loaded.run_steps(1)
+    run_steps(loaded, 1)
     loaded.jump_to(0)
     assert loaded.set_path_mode("all")
     paths = loaded.grid_view.canvas.paths
@@ -248,7 +285,7 @@ def test_path_overlay_and_zoom(loaded):
 # -- bad input changes nothing ------------------------------------------------------------------
 def test_bad_map_file_leaves_state_and_shows_message(loaded, tmp_path):
     grid, scen, n = loaded.session.grid, loaded.session.scenario, loaded.session.num_agents
-    loaded.run_steps(1)
+    run_steps(loaded, 1)
     bad = tmp_path / "bad.map"
     bad.write_text("type octile\nheight 3\nwidth 7\nmap\n.......\n.......\n")
     assert not loaded.open_map(bad)
@@ -257,7 +294,7 @@ def test_bad_map_file_leaves_state_and_shows_message(loaded, tmp_path):
     assert loaded.message_box.text() == loaded.last_error
     assert loaded.session.grid is grid and loaded.session.scenario is scen
     assert loaded.session.num_agents == n and loaded.session.last_step == 1
-    assert loaded.map_label.text() == "map: tiny.map"
+    assert loaded.controls.map_label.text() == "map: tiny.map"
     assert not loaded.open_map(tmp_path / "missing.map")
     assert loaded.session.grid is grid
 
@@ -282,11 +319,11 @@ def test_bad_settings_leave_state(loaded):
     assert not loaded.set_buckets("7")
     assert "bucket" in loaded.last_error
     assert not loaded.set_buckets("zero")
-    assert loaded.session.buckets == [0, 1, 2] and loaded.bucket_edit.text() == "0-2"
+    assert loaded.session.buckets == [0, 1, 2] and loaded.controls.bucket_edit.text() == "0-2"
     assert not loaded.set_max_agents(-3)
     assert not loaded.set_policy("astar-but-not-registered")
     assert not loaded.set_policy("/no/such/model.zip")
-    assert loaded.session.policy_label == "CBS" and loaded.policy_combo.currentText() == "CBS"
+    assert loaded.session.policy_label == "CBS" and loaded.controls.policy_combo.currentText() == "CBS"
     assert not loaded.set_replan("sometimes")
     assert not loaded.set_time_limit(-1)
     assert loaded.session.time_limit == 10.0 and len(table(loaded)) == 5
@@ -296,14 +333,14 @@ def test_scenario_before_map_is_refused(window, files):
     assert not window.open_scenario(files[1])
     assert "map" in window.last_error
     assert not window.start() and not window.step_forward()
-    assert window.run_steps(2) == 0
+    assert run_steps(window, 2) == 0
 
 
 # -- screenshot and help ------------------------------------------------------------------------
 def test_screenshot_is_written_and_not_blank(loaded, tmp_path):
     from PIL import Image
 
-    loaded.run_steps(2)
+    run_steps(loaded, 2)
     loaded.select_robot(0)
     path = loaded.screenshot(tmp_path / "gui.png")
     with Image.open(path) as im:
@@ -320,7 +357,7 @@ def test_screenshot_is_written_and_not_blank(loaded, tmp_path):
 def test_export_gif_of_the_run(loaded, tmp_path):
     from PIL import Image
 
-    loaded.run_steps(3)
+    run_steps(loaded, 3)
     out = tmp_path / "run.gif"
     assert loaded.export_animation(out, substeps=4, tile_size=16)
     with Image.open(out) as im:
@@ -354,7 +391,7 @@ def test_warehouse_even1_through_the_gui(window):
     assert window.set_buckets("0-9") and window.session.num_agents == 100
     assert window.set_max_agents(30) and window.session.num_agents == 30
     assert window.set_policy("PBS") and window.set_time_limit(30.0)
-    assert window.run_steps(4) == 4
+    assert run_steps(window, 4) == 4
     assert window.step == 4
     rows = table(window)
     assert {r["bucket"] for r in rows} <= {str(b) for b in range(10)}
@@ -374,7 +411,7 @@ def test_command_line_options_go_through_the_window_methods(window, files):
     assert window.last_error is None
     assert window.session.num_agents == 3 and window.session.buckets == [0, 1]
     assert window.session.policy_label == "CBS" and window.session.replan == "once"
-    assert window.time_limit_spin.value() == 5.0
+    assert window.controls.time_limit_spin.value() == 5.0
 
 
 class SlowPlanner:
@@ -405,9 +442,9 @@ def test_reset_interrupts_a_long_planner_call(loaded, monkeypatch):
 
     monkeypatch.setitem(base._REGISTRY, "slow", f"{__name__}:SlowPlanner")
     assert loaded.set_policy("slow") and loaded.set_time_limit(60.0)
-    loaded.run_steps(1, wait=False)
-    worker = loaded.worker
-    assert loaded._wait(lambda: worker.policy.planner.calls == 1, 10)
+    run_steps(loaded, 1, wait=False)
+    worker = loaded.run.worker
+    assert wait_until(lambda: worker.policy.planner.calls == 1, 10)
     t0 = time.perf_counter()
     loaded.reset()  # returns at once; the planner call ends at its next deadline check
     assert time.perf_counter() - t0 < 0.5
@@ -423,13 +460,13 @@ def test_stop_does_not_block_on_a_long_planner_call(loaded, monkeypatch):
     monkeypatch.setitem(base._REGISTRY, "slow", f"{__name__}:SlowPlanner")
     assert loaded.set_policy("slow") and loaded.set_time_limit(2.0)
     assert loaded.start()
-    assert loaded._wait(lambda: loaded.worker.policy.planner.calls == 1, 10)
+    assert wait_until(lambda: loaded.run.worker.policy.planner.calls == 1, 10)
     t0 = time.perf_counter()
     loaded.stop()
-    assert time.perf_counter() - t0 < 1.0 and not loaded.playing  # the call runs for 2 s
+    assert time.perf_counter() - t0 < 1.0 and not loaded.run.playing  # the call runs for 2 s
     # The call times out (the policy then waits), the step arrives and is kept, then nothing more.
-    assert loaded._wait(lambda: loaded.session.last_step == 1, 10), "the step did not arrive"
-    loaded._wait(lambda: False, 0.5)
+    assert wait_until(lambda: loaded.session.last_step == 1, 10), "the step did not arrive"
+    wait_until(lambda: False, 0.5)
     assert loaded.session.last_step == 1
     assert loaded.session.captures[0].record.planner_status == "timeout"
 

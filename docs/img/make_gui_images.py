@@ -19,6 +19,21 @@ DATA = Path(os.environ.get("MAPF_ENV_DATA", HERE.parents[2] / "shared" / "moving
 MID_RUN_STEP = 20
 
 
+def run_steps(window, n: int) -> None:
+    """Compute ``n`` steps through the window's worker and wait for them (the window itself
+    never blocks; this loop processes Qt events until the steps are there)."""
+    from PySide6.QtCore import QCoreApplication, QEventLoop
+
+    s, run = window.session, window.run
+    target = s.last_step + n
+    if run.compute(n):
+        while not (s.last_step >= target or s.done or run.worker is None):
+            QCoreApplication.processEvents(QEventLoop.ProcessEventsFlag.AllEvents, 20)
+            time.sleep(0.002)
+    QCoreApplication.processEvents()
+    run.show(s.last_step)
+
+
 def main() -> int:
     from PySide6.QtWidgets import QApplication
 
@@ -39,7 +54,7 @@ def main() -> int:
     app.processEvents()
     window.zoom_fit()
     t0 = time.perf_counter()
-    window.run_steps(MID_RUN_STEP)
+    run_steps(window, MID_RUN_STEP)
     print(f"{MID_RUN_STEP} steps of PBS with 100 robots in {time.perf_counter() - t0:.1f} s")
     # Select the robot with the longest way still to go, so its path and goal show.
     instance = window.session.instance
@@ -63,7 +78,7 @@ def main() -> int:
 
     # Finish the episode and export it.
     window.zoom_fit()
-    window.run_steps(256)
+    run_steps(window, 256)
     record = window.session.record
     print(f"episode: success={record.success} steps={record.num_steps} SOC={record.sum_of_costs}")
     window.set_path_mode("none")

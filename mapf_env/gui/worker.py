@@ -2,13 +2,14 @@
 
 :class:`EpisodeWorker` runs the evaluator's :func:`~mapf_env.evaluation.run_episode` on a Python
 daemon thread, with a :class:`~mapf_env.render.trajectory.TrajectoryLog` in its ``on_reset`` /
-``on_step`` hooks. The log's gate waits for a *permit* from the window before every step (before
-the policy chooses the actions), so the episode advances one step per permit: the window grants
-permits while playing, one per "step forward", or ``n`` in :meth:`MainWindow.run_steps`. Each
+``on_step`` hooks. The log's gate waits for a *permit* before every step (before the
+policy chooses the actions), so the episode advances one step per permit: the run controller
+(:class:`~mapf_env.gui.playback.RunController`) grants permits while playing, one per "step
+forward", or ``n`` in :meth:`~mapf_env.gui.playback.RunController.compute`. Each
 step's capture (positions, plan, the evaluator's StepRecord), the final EpisodeRecord and any
 error reach the UI thread as Qt signals (queued, since the receiver lives there).
 
-Stopping: the window stops granting permits; the step being computed finishes in the background
+Stopping: the controller stops granting permits; the step being computed finishes in the background
 and is kept; the UI thread never waits for a planner call. Aborting (Reset, Clear, new files or
 settings, closing) sets the run's cancel event: a running planner call sees its deadline expire
 (:func:`mapf_env.planners.base.cancel_scope`) at its next deadline check and returns, and the gate
