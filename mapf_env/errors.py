@@ -7,6 +7,7 @@ found Y" and name the file and line where one exists.
 
 from __future__ import annotations
 
+import errno
 from pathlib import Path
 
 
@@ -34,8 +35,35 @@ class MapFormatError(_FileError):
     """A ``.map`` file (or map text) that does not follow the MovingAI grid format."""
 
 
+class _NotFound(_FileError, FileNotFoundError):
+    """A named file that exists nowhere; ``errno`` and ``filename`` as ``FileNotFoundError``'s."""
+
+    def __init__(self, message: str, *, path: str | Path | None = None,
+                 line: int | None = None) -> None:
+        super().__init__(message, path=path, line=line)
+        self.errno = errno.ENOENT
+        self.filename = self.path
+
+    def __str__(self) -> str:  # the "expected ..., found ..." message, not OSError's format
+        return str(self.args[0])
+
+
+class MapNotFoundError(_NotFound, MapFormatError):
+    """A map named by path or name that exists nowhere: not a file, not in the data folders, not a
+    built-in generator name. Also a ``FileNotFoundError`` (and, for code written before it
+    existed, a :class:`MapFormatError`)."""
+
+
 class ScenarioError(_FileError):
     """A ``.scen`` file that is malformed, or that does not fit the map or the selection."""
+
+
+class ScenarioNotFoundError(_NotFound, ScenarioError):
+    """A ``.scen`` named by path or name that exists nowhere (also a ``FileNotFoundError``)."""
+
+
+class MapMismatchWarning(UserWarning):
+    """A scenario whose rows name another map than the one it is used with (sizes agree)."""
 
 
 class InstanceError(MapfEnvError):
@@ -73,8 +101,11 @@ __all__ = [
     "InstanceError",
     "InvalidActionError",
     "MapFormatError",
+    "MapMismatchWarning",
+    "MapNotFoundError",
     "MapfEnvError",
     "PlannerError",
     "RenderError",
     "ScenarioError",
+    "ScenarioNotFoundError",
 ]

@@ -2,13 +2,22 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 from conftest import DATA, data_file
 
-from mapf_env.errors import InstanceError, MapfEnvError, MapFormatError, ScenarioError
+from mapf_env.errors import (
+    InstanceError,
+    MapfEnvError,
+    MapFormatError,
+    MapMismatchWarning,
+    MapNotFoundError,
+    ScenarioError,
+    ScenarioNotFoundError,
+)
 from mapf_env.maps import (
     format_map,
     format_scenario,
@@ -160,6 +169,23 @@ def test_missing_map_file(tmp_path: Path):
         movingai.load_map(tmp_path / "nope.map")
 
 
+@pytest.mark.parametrize("loader", [movingai.load_map, load_map])
+def test_missing_map_is_a_no_such_file_error_of_its_own(tmp_path: Path, loader):
+    with pytest.raises(MapNotFoundError, match="no such file") as info:
+        loader(tmp_path / "nope.map")
+    assert isinstance(info.value, FileNotFoundError) and isinstance(info.value, MapfEnvError)
+    assert info.value.filename == str(tmp_path / "nope.map")
+    with pytest.raises(FileNotFoundError):
+        load_map("no-such-map-anywhere")
+
+
+def test_missing_scenario_is_a_no_such_file_error(tmp_path: Path):
+    with pytest.raises(ScenarioNotFoundError, match="no such file"):
+        load_scenario(tmp_path / "nope.scen")
+    with pytest.raises(FileNotFoundError):
+        movingai.load_scenario(tmp_path / "nope.scen")
+
+
 def test_map_crlf_is_accepted(tmp_path: Path):
     lf = load_map(_write(tmp_path, "lf.map", GOOD_MAP))
     crlf = load_map(_write(tmp_path, "crlf.map", GOOD_MAP, newline="\r\n"))
@@ -234,6 +260,16 @@ def test_empty_scenario_file(tmp_path: Path, text: str):
 # ---------------------------------------------------------------------------------------------
 # scenario errors found against the map and the selection
 # ---------------------------------------------------------------------------------------------
+def test_scenario_naming_another_map_warns_naming_both(tmp_path: Path, tiny_map):
+    path = _write(tmp_path, "s.scen", "version 1\n" + _row(0, 0, 0, 2, 0, map_name="other.map"))
+    with pytest.warns(MapMismatchWarning, match=r"'other\.map'.*'tiny'"):
+        load_scenario(path).instance(tiny_map)
+    same = _write(tmp_path, "t.scen", "version 1\n" + _row(0, 0, 0, 2, 0))
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_scenario(same).instance(tiny_map)
+
+
 def test_scenario_map_size_disagrees_with_map(tmp_path: Path, tiny_map):
     path = _write(tmp_path, "s.scen", "version 1\n" + _row(0, 0, 0, 1, 0, w=5, h=3))
     scenario = load_scenario(path)

@@ -1,9 +1,11 @@
-"""The plain-text progress fallback (used when tqdm is not installed)."""
+"""The plain-text progress fallback (used when tqdm is not installed or output is redirected)."""
 
 from __future__ import annotations
 
 import io
 import sys
+
+import pytest
 
 from mapf_env.evaluation.progress import progress_bar
 
@@ -40,3 +42,28 @@ def test_text_bar__unused_and_disabled_bars_stay_silent(monkeypatch):
     with progress_bar(10, "off", enabled=False, stream=stream) as bar:
         bar.update(4)
     assert stream.getvalue() == ""
+
+
+class _Terminal(io.StringIO):
+    def isatty(self) -> bool:
+        return True
+
+
+def test_redirected_output_gets_plain_lines_even_with_tqdm_installed():
+    pytest.importorskip("tqdm")
+    stream = io.StringIO()   # a file or a pipe: not a terminal
+    with progress_bar(5, "outer", stream=stream) as outer:
+        with progress_bar(3, "inner", stream=stream, leave=False) as inner:
+            for _ in range(3):
+                inner.update(1)
+        outer.update(5)
+    text = stream.getvalue()
+    assert "\r" not in text and "\x1b" not in text
+    assert text.splitlines()[-1].startswith("outer: 5/5 ")
+
+
+def test_a_terminal_gets_tqdm():
+    tqdm = pytest.importorskip("tqdm")
+    bar = progress_bar(2, "tty", stream=_Terminal())
+    assert isinstance(bar, tqdm.tqdm)
+    bar.close()

@@ -8,14 +8,16 @@ rows whose bucket is in ``buckets`` (file order kept), then the first ``num_agen
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 from dataclasses import dataclass, field
+from pathlib import PurePath
 
 import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
-from mapf_env.errors import ScenarioError
+from mapf_env.errors import MapMismatchWarning, ScenarioError
 
 
 @dataclass(frozen=True, eq=False)
@@ -151,8 +153,20 @@ class Scenario:
         label += f"[n={len(rows)}]"
         return Instance(grid, starts, goals, name=label)
 
+    def _warn_other_map(self, grid: GridMap) -> None:
+        named = PurePath(self.map_name).stem if self.map_name else ""
+        if named and grid.name and named != grid.name:
+            warnings.warn(MapMismatchWarning(
+                f"{self.source or self.name or 'scenario'}: its rows name map {self.map_name!r}, "
+                f"used with map {grid.name!r}"), stacklevel=3)
+
     def check_fits(self, grid: GridMap, rows: np.ndarray | None = None) -> None:
-        """Raise :class:`ScenarioError` unless the (selected) rows fit ``grid``."""
+        """Raise :class:`ScenarioError` unless the (selected) rows fit ``grid``.
+
+        Rows that name another map than ``grid`` (by file stem, when both names are known) but
+        fit it are accepted with a :class:`~mapf_env.errors.MapMismatchWarning` naming both.
+        """
+        self._warn_other_map(grid)
         if (self.width, self.height) != (grid.width, grid.height):
             raise ScenarioError(
                 f"expected the map size of {grid.name or 'the map'} "

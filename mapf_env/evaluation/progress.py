@@ -1,8 +1,12 @@
-"""Progress bars for long runs: tqdm when it is installed, else short plain-text lines.
+"""Progress bars for long runs: tqdm on a terminal, else short plain-text lines.
 
 ``progress_bar(total, desc)`` returns an object with ``update(n=1)``, ``set_postfix_str(text)``
 and ``close()`` (also a context manager). ``enabled=False`` gives a silent bar. Output goes to
 stderr so that tables printed on stdout stay clean.
+
+tqdm is used only when it is installed *and* the stream is a terminal: redrawn (and nested)
+bars written to a file or a pipe leave carriage returns and cursor-movement escapes in the log,
+so redirected output gets one plain line at most every 2 s per bar, and one at its end.
 """
 
 from __future__ import annotations
@@ -60,12 +64,22 @@ class _NullBar(_TextBar):
         pass
 
 
+def _is_terminal(stream: TextIO) -> bool:
+    isatty = getattr(stream, "isatty", None)
+    try:
+        return bool(isatty()) if isatty is not None else False
+    except (ValueError, OSError):  # a closed or detached stream
+        return False
+
+
 def progress_bar(total: int | None, desc: str = "", *, enabled: bool = True,
                  stream: TextIO | None = None, leave: bool = True) -> Any:
     """A progress bar over ``total`` items (tqdm if importable)."""
     stream = sys.stderr if stream is None else stream
     if not enabled:
         return _NullBar(total, desc, stream)
+    if not _is_terminal(stream):
+        return _TextBar(total, desc, stream)
     try:
         from tqdm import tqdm
     except ImportError:

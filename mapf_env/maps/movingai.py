@@ -19,7 +19,12 @@ import numpy as np
 
 from mapf_env.core.grid import TERRAIN_CHARS, GridMap
 from mapf_env.core.scenario import Scenario
-from mapf_env.errors import MapFormatError, ScenarioError
+from mapf_env.errors import (
+    MapFormatError,
+    MapNotFoundError,
+    ScenarioError,
+    ScenarioNotFoundError,
+)
 
 PathLike = str | os.PathLike
 
@@ -28,7 +33,8 @@ def _read_lines(path: PathLike, error: type) -> list[str]:
     try:
         raw = Path(path).read_bytes()
     except FileNotFoundError:
-        raise error("expected an existing file, found none", path=path) from None
+        missing = MapNotFoundError if error is MapFormatError else ScenarioNotFoundError
+        raise missing("expected an existing file, found no such file", path=path) from None
     except IsADirectoryError:
         raise error("expected a file, found a directory", path=path) from None
     try:

@@ -2,7 +2,9 @@
 
 Order for a string spec: an existing file path; a file of that name in the data folders
 (:func:`mapf_env.datasets.find_file`); for maps, a built-in generator name
-(:func:`mapf_env.maps.generators.builtin_map`).
+(:func:`mapf_env.maps.generators.builtin_map`). A spec that names nothing raises
+:class:`~mapf_env.errors.MapNotFoundError` / :class:`~mapf_env.errors.ScenarioNotFoundError`
+(both also ``FileNotFoundError``).
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from pathlib import Path
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.scenario import Scenario
-from mapf_env.errors import MapFormatError, ScenarioError
+from mapf_env.errors import MapNotFoundError, ScenarioNotFoundError
 from mapf_env.maps import movingai
 
 
@@ -44,8 +46,8 @@ def load_map(spec: str | os.PathLike) -> GridMap:
     grid = _builtin_map(name.removesuffix(".map"))
     if grid is not None:
         return grid
-    raise MapFormatError(
-        "expected an existing .map file, a map in the data folder (MAPF_ENV_DATA; `mapf-env "
+    raise MapNotFoundError(
+        "no such file: expected an existing .map file, a map in the data folder (MAPF_ENV_DATA; `mapf-env "
         "download NAME` fetches the benchmark), or a built-in map name such as "
         "'warehouse-10-20-10-2-1' or 'empty-32-32', found none", path=name)
 
@@ -58,8 +60,8 @@ def load_scenario(spec: str | os.PathLike) -> Scenario:
     found = _find_data_file(str(spec), ".scen")
     if found is not None:
         return movingai.load_scenario(found)
-    raise ScenarioError(
-        "expected an existing .scen file or a scenario in the data folder (MAPF_ENV_DATA; "
+    raise ScenarioNotFoundError(
+        "no such file: expected an existing .scen file or a scenario in the data folder (MAPF_ENV_DATA; "
         "`mapf-env download NAME` fetches the benchmark), found none", path=str(spec))
 
 
