@@ -26,12 +26,14 @@ from mapf_env.planners.base import (
 register_planner("cbs", "mapf_env.planners.cbs:CBS")
 register_planner("pbs", "mapf_env.planners.pbs:PBS")
 register_planner("pp", "mapf_env.planners.pp:PrioritizedPlanner")
+register_planner("pibt", "mapf_env.planners.pibt_planner:PIBTPlanner")
 
 # Heavy modules (numba kernels) load on first use.
 _LAZY = {
     "CBS": "mapf_env.planners.cbs",
     "PBS": "mapf_env.planners.pbs",
     "PrioritizedPlanner": "mapf_env.planners.pp",
+    "PIBTPlanner": "mapf_env.planners.pibt_planner",
     "validate_solution": "mapf_env.planners.validate",
     "sum_of_costs": "mapf_env.planners.validate",
 }
@@ -46,6 +48,7 @@ def __getattr__(name: str) -> Any:
 __all__ = [
     "CBS",
     "PBS",
+    "PIBTPlanner",
     "STATUSES",
     "Deadline",
     "PlanResult",

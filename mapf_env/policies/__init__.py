@@ -13,6 +13,7 @@ from mapf_env.policies.factory import (
     parse_planner_spec,
     policy_choices,
 )
+from mapf_env.policies.pibt import PIBTPolicy
 from mapf_env.policies.random import RandomPolicy
 
 __all__ = [
@@ -20,6 +21,7 @@ __all__ = [
     "ActInfo",
     "CallablePolicy",
     "ExpertPolicy",
+    "PIBTPolicy",
     "Policy",
     "RandomPolicy",
     "action_masks",

@@ -4,6 +4,9 @@
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
   options after colons: ``"cbs:heuristic=wdg:symmetry=true"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
+* ``"pibt"`` (options ``swap``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
+  env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
+  plan every step);
 * ``"random"`` -> :class:`RandomPolicy`;
 * a path to a saved model (``*.zip``) -> ``mapf_env.rl.SB3Policy.load(path)`` (needs the ``rl``
   extra and the RL module of this package).
@@ -78,6 +81,15 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
     """The policy named by ``spec`` (module docstring)."""
     name, options = parse_planner_spec(spec) if not str(spec).lower().endswith(".zip") \
         else (str(spec), {})
+    if name == "pibt":
+        from mapf_env.policies.pibt import PIBTPolicy
+
+        unknown = sorted(set(options) | set(planner_options))
+        unknown = [k for k in unknown if k != "swap"]
+        if unknown:
+            raise MapfEnvError(f"expected options of policy 'pibt' among ['swap'], found {unknown}")
+        swap = bool({**planner_options, **options}.get("swap", True))
+        return PIBTPolicy(swap=swap, seed=seed, name=str(spec) if options else None)
     if name in available_planners():
         label = None
         if options:

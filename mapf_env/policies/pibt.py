@@ -1,0 +1,114 @@
+"""PIBTPolicy: one PIBT step per env step, priorities kept across steps.
+
+Each ``act`` reads the env's state (``env.unwrapped.instance()``: current cells and current
+goals), builds distance-greedy preferences and runs the PIBT step kernel
+(:mod:`mapf_env.planners.pibt`) once. The kernel's output has no vertex and no swap conflicts,
+so the env executes every move exactly. Priorities follow PIBT (+1 per step away from the goal,
+back to the initial fractional tie-breaker on the goal) and live per agent name for the whole
+episode, which is what PIBT's progress argument needs and what lifelong operation needs: when an
+agent's goal changes it simply gets new preferences (its distance row is refilled by one BFS,
+from the grid's distance cache when present); nothing is replanned.
+
+Memory: one int32 distance row per agent (``agents x cells``), refreshed only for agents whose
+goal changed. ``needs_observations = False``: the policy never reads observation windows.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mapf_env.planners.pibt import (
+    PIBTScratch,
+    greedy_preferences,
+    init_priorities,
+    moves_to_actions,
+    pibt_step,
+    update_priorities,
+)
+from mapf_env.policies.base import instance_agents
+
+__all__ = ["PIBTPolicy"]
+
+
+class PIBTPolicy:
+    """PIBT as a one-step policy for the env loop.
+
+    Args:
+        swap: lacam3's swap operation (default True, as the PIBT planner).
+        seed: tie-breaking seed for every episode; None takes the episode seed of :meth:`reset`.
+        name: label in records and plots.
+    """
+
+    needs_observations = False
+
+    def __init__(self, *, swap: bool = True, seed: int | None = None,
+                 name: str | None = None) -> None:
+        self.swap = bool(swap)
+        self.seed = seed
+        self.name = name or ("pibt" if swap else "pibt:swap=false")
+        self.last_info = None
+        self._rng = np.random.default_rng(seed)
+        self._agents: list[str] = []
+        self._index: dict[str, int] = {}
+        self._goals = np.zeros(0, dtype=np.int32)
+        self._dist = np.zeros((0, 0), dtype=np.int32)
+        self._priorities = np.zeros(0, dtype=np.float64)
+        self._grid: Any = None
+        self._scratch: PIBTScratch | None = None
+        self._fresh = np.zeros(0, dtype=bool)
+
+    def reset(self, env: Any, seed: int | None = None) -> None:
+        """Forget priorities and distance rows; reseed the tie-breaking."""
+        self._rng = np.random.default_rng(self.seed if self.seed is not None else seed)
+        self._agents = []
+        self._index = {}
+        self._grid = None
+
+    def _setup(self, env: Any, instance: Any) -> None:
+        base = env.unwrapped
+        self._agents = list(base.possible_agents)
+        self._index = {a: i for i, a in enumerate(self._agents)}
+        self._grid = instance.grid
+        n = len(self._agents)
+        self._goals = np.full(n, -1, dtype=np.int32)
+        self._dist = np.empty((n, instance.grid.num_cells), dtype=np.int32)
+        self._priorities = np.zeros(n, dtype=np.float64)
+        self._fresh = np.ones(n, dtype=bool)
+
+    def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
+        """Distance rows and initial priorities for agents whose goal changed."""
+        changed = np.flatnonzero(self._goals[rows] != goals)
+        for k in changed.tolist():
+            r = int(rows[k])
+            self._dist[r] = self._grid.distances(int(goals[k]))
+            self._goals[r] = goals[k]
+            if self._fresh[r]:  # PIBT's initial tie-breaker: distance / cells
+                d = self._dist[r, cells[k]]
+                self._priorities[r] = init_priorities(np.array([d]), self._grid.num_cells)[0]
+                self._fresh[r] = False
+
+    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+        """One action per agent in ``observations`` (agents no longer on the map wait)."""
+        instance = env.unwrapped.instance()
+        if self._grid is None or instance.grid is not self._grid:
+            self._setup(env, instance)
+        agents = instance_agents(env, instance)
+        rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
+        cells = instance.starts
+        self._refresh(rows, instance.goals, cells)
+        priorities = self._priorities[rows]
+        update_priorities(priorities, cells == instance.goals)
+        self._priorities[rows] = priorities
+        neighbors = instance.grid.neighbors
+        prefs = greedy_preferences(neighbors, cells, self._dist, rows, rng=self._rng)
+        if self._scratch is None or not self._scratch.fits(neighbors.shape[0], len(agents)):
+            self._scratch = PIBTScratch(neighbors.shape[0], len(agents))
+        nxt, _ = pibt_step(neighbors, cells, prefs, priorities, swap=self.swap,
+                           goal_dist=self._dist, dist_row=rows, scratch=self._scratch)
+        values = moves_to_actions(neighbors, cells, nxt).tolist()
+        if list(observations) == agents:
+            return dict(zip(agents, values, strict=True))
+        row = {agent: i for i, agent in enumerate(agents)}
+        return {agent: values[row[agent]] if agent in row else 0 for agent in observations}
