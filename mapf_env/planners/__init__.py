@@ -27,6 +27,7 @@ register_planner("cbs", "mapf_env.planners.cbs:CBS")
 register_planner("pbs", "mapf_env.planners.pbs:PBS")
 register_planner("pp", "mapf_env.planners.pp:PrioritizedPlanner")
 register_planner("pibt", "mapf_env.planners.pibt_planner:PIBTPlanner")
+register_planner("lacam", "mapf_env.planners.lacam:LaCAM")
 
 # Heavy modules (numba kernels) load on first use.
 _LAZY = {
@@ -34,6 +35,7 @@ _LAZY = {
     "PBS": "mapf_env.planners.pbs",
     "PrioritizedPlanner": "mapf_env.planners.pp",
     "PIBTPlanner": "mapf_env.planners.pibt_planner",
+    "LaCAM": "mapf_env.planners.lacam",
     "validate_solution": "mapf_env.planners.validate",
     "sum_of_costs": "mapf_env.planners.validate",
 }
@@ -47,6 +49,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "CBS",
+    "LaCAM",
     "PBS",
     "PIBTPlanner",
     "STATUSES",

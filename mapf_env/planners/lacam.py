@@ -1,0 +1,335 @@
+"""LaCAM* (Okumura, AAAI 2023 and IJCAI 2023; lacam3, AAMAS 2024): search over configurations
+with PIBT as the successor generator.
+
+High level: a depth-first search over configurations (all agents' cells at one time step). Each
+high-level node keeps a *constraint tree* (the low level): a breadth-first queue of constraint
+sets "agent ``order[0]`` goes to ``v0``, agent ``order[1]`` to ``v1``, ...", each agent's options
+being its cell and its neighbours. Expanding a node pops its next constraint set and asks PIBT
+(:func:`mapf_env.planners.pibt.pibt_step` with the constraints as preset moves, distance-greedy
+preferences with seeded noise, lacam3's swap operation when ``swap=True``) for a successor
+configuration that satisfies it. The first, empty constraint set gives PIBT's own choice, so the
+search follows PIBT while PIBT makes progress and backtracks through the constraint trees when it
+does not.
+
+* **Complete.** A node is dropped only when its constraint tree is exhausted, i.e. when every
+  successor configuration was generated. So the search ends with ``"infeasible"`` exactly when
+  no configuration reachable from the start is the goal configuration: a proof (``stats.extra
+  ["proof"]``); on all but tiny instances this takes longer than any time limit.
+* **Cost.** The search optimises the *sum of loss* (SOL, lacam3's cost): a transition costs the
+  number of agents that are not on their goal both before and after it; ``h`` is the sum of
+  distances to the goals. SOL never exceeds the package's sum of costs (SOC: each agent's last
+  arrival; DESIGN.md), and equals it unless an agent leaves its goal again. The returned paths'
+  SOC is what ``stats.sum_of_costs`` reports (trailing waits stripped).
+* **Anytime** (``anytime=True``): after the first solution the search goes on until the time
+  limit: rewiring known configurations (Dijkstra over the explored graph) lowers ``g`` values,
+  nodes with ``f >= `` the goal's ``g`` are pruned, and with a small probability a random open
+  node, or the start, is expanded instead of the top (lacam3's random insertion). The better-SOC
+  path of the first and the final solutions is returned; ``stats.extra`` holds the first
+  solution's time and SOC. If the open list empties, the final solution has optimal SOL
+  (``stats.extra["sol_optimal"]``), not necessarily optimal SOC.
+* **Statuses.** ``"solved"``, ``"infeasible"`` (exhausted without a goal), ``"timeout"`` (time
+  limit without a solution), ``"node_limit"`` (``max_nodes`` high-level nodes without one).
+  A deadline is checked every iteration, so the call returns within one PIBT call of it.
+
+Stats: ``hl_generated`` high-level nodes, ``hl_expanded`` iterations, ``ll_generated``
+constraint nodes, ``ll_calls`` PIBT calls.
+
+Data layout: configurations and priorities live in growable ``(nodes, N)`` arrays; the explored
+set is a dict keyed by the configuration's bytes (exact; CPython hashes them in C). Hot parts
+(PIBT, edge costs, heuristic) are numba kernels; the search loop stays in Python (a profile at
+N = 450 on the warehouse spends most of the time inside PIBT and the preference kernel).
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numba as nb
+import numpy as np
+
+from mapf_env.core.instance import Instance
+from mapf_env.errors import PlannerError
+from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, strip_trailing_waits
+from mapf_env.planners.pibt import PIBTScratch, greedy_preferences, pibt_step
+
+__all__ = ["LaCAM"]
+
+RANDOM_INSERT_INIT = 0.1   # known successor: push the start instead (lacam3 RANDOM_INSERT_PROB1)
+RANDOM_PICK = 0.01         # after a solution: expand a random open node (RANDOM_INSERT_PROB2)
+
+
+@nb.njit(cache=True, nogil=True)
+def _edge_cost(a, b, goals):
+    """Sum of loss of the transition ``a -> b``: agents not on their goal in both."""
+    c = 0
+    for i in range(goals.shape[0]):
+        if a[i] != goals[i] or b[i] != goals[i]:
+            c += 1
+    return c
+
+
+@nb.njit(cache=True, nogil=True)
+def _heuristic(cfg, dist):
+    h = 0
+    for i in range(cfg.shape[0]):
+        h += dist[i, cfg[i]]
+    return h
+
+
+@nb.njit(cache=True, nogil=True)
+def _child_priorities(parent, cfg, dist, out):
+    """lacam3's dynamic priorities: +1 away from the goal, fractional part on it."""
+    for i in range(cfg.shape[0]):
+        if dist[i, cfg[i]] != 0:
+            out[i] = parent[i] + 1.0
+        else:
+            out[i] = parent[i] - np.floor(parent[i])
+
+
+class _Tree:
+    """Growable per-node storage: configurations, priorities, g/h, parents, neighbours and
+    constraint queues."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.configs = np.empty((64, n), dtype=np.int32)
+        self.prios = np.empty((64, n), dtype=np.float64)
+        self.parent: list[int] = []
+        self.g: list[int] = []
+        self.h: list[int] = []
+        self.neighbors: list[set[int]] = []
+        self.ll: list[deque] = []
+        self.order: list[np.ndarray | None] = []
+
+    def __len__(self) -> int:
+        return len(self.g)
+
+    def add(self, cfg: np.ndarray, prios: np.ndarray, parent: int, g: int, h: int) -> int:
+        k = len(self.g)
+        if k >= self.configs.shape[0]:
+            self.configs = np.concatenate([self.configs, np.empty_like(self.configs)])
+            self.prios = np.concatenate([self.prios, np.empty_like(self.prios)])
+        self.configs[k] = cfg
+        self.prios[k] = prios
+        self.parent.append(parent)
+        self.g.append(g)
+        self.h.append(h)
+        self.neighbors.append(set() if parent < 0 else {parent})
+        if parent >= 0:
+            self.neighbors[parent].add(k)
+        self.ll.append(deque([((), ())]))
+        self.order.append(None)
+        return k
+
+    def f(self, k: int) -> int:
+        return self.g[k] + self.h[k]
+
+
+class LaCAM:
+    """LaCAM* with a PIBT (swap) configuration generator.
+
+    Args:
+        anytime: go on refining after the first solution until the time limit (default False:
+            stop at the first solution, as an expert in the env loop wants).
+        swap: lacam3's swap operation inside PIBT (default True).
+        max_nodes: high-level node budget (None: unlimited).
+
+    Deterministic for a given ``seed`` (tie-breaking noise, constraint order, random
+    insertion), up to where the time limit cuts the search.
+    """
+
+    name = "lacam"
+
+    def __init__(self, *, anytime: bool = False, swap: bool = True,
+                 max_nodes: int | None = None) -> None:
+        if max_nodes is not None and int(max_nodes) < 1:
+            raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
+        self.anytime = bool(anytime)
+        self.swap = bool(swap)
+        self.max_nodes = None if max_nodes is None else int(max_nodes)
+
+    def __repr__(self) -> str:
+        return f"LaCAM(anytime={self.anytime}, swap={self.swap}, max_nodes={self.max_nodes})"
+
+    def solve(self, instance: Instance, *, time_limit: float = 60.0,
+              seed: int | None = None) -> PlanResult:
+        """Search (module docstring for statuses and costs)."""
+        if not time_limit > 0:
+            raise PlannerError(f"expected time_limit > 0 seconds, found {time_limit}")
+        deadline = Deadline(time_limit)
+        stats = PlannerStats(algorithm="lacam")
+        search = _Search(instance, self, np.random.default_rng(seed), deadline, stats)
+        status, goal = search.run()
+        stats.runtime_s = deadline.elapsed()
+        stats.hl_generated = len(search.tree)
+        if goal < 0:
+            if status == "infeasible":
+                stats.extra["proof"] = "every reachable configuration was explored"
+            return PlanResult(status, [], stats)  # type: ignore[arg-type]
+        paths = search.paths(goal)
+        soc = _soc(paths)
+        first = search.first_paths
+        if first is not None and _soc(first) < soc:
+            paths, soc = first, _soc(first)
+        stats.sum_of_costs = soc
+        stats.makespan = int(max((len(p) - 1 for p in paths), default=0))
+        stats.extra["sum_of_loss"] = int(search.tree.g[goal])
+        return PlanResult("solved", paths, stats)
+
+
+def _soc(paths: list[np.ndarray]) -> int:
+    return int(sum(len(p) - 1 for p in paths))
+
+
+class _Search:
+    """One LaCAM* run (kept off the planner object, which stays reusable and thread-safe)."""
+
+    def __init__(self, instance: Instance, planner: LaCAM, rng: np.random.Generator,
+                 deadline: Deadline, stats: PlannerStats) -> None:
+        self.instance = instance
+        self.planner = planner
+        self.rng = rng
+        self.deadline = deadline
+        self.stats = stats
+        self.n = instance.num_agents
+        self.goals = instance.goals
+        self.dist = instance.heuristics()
+        self.neighbors = instance.grid.neighbors
+        self.tree = _Tree(self.n)
+        self.explored: dict[bytes, int] = {}
+        self.open: list[int] = []  # the end of the list is the front of lacam3's deque
+        self.goal = -1
+        self.first_paths: list[np.ndarray] | None = None
+        self.scratch = PIBTScratch(self.neighbors.shape[0], self.n)
+        self.prefs = np.empty((self.n, 5), dtype=np.float64)
+        self.preset = np.empty(self.n, dtype=np.int32)
+        self.child_prios = np.empty(self.n, dtype=np.float64)
+        stats.lower_bound = int(instance.shortest_path_lengths().sum())
+
+    # -- search --------------------------------------------------------------------------------
+    def run(self) -> tuple[str, int]:
+        tree, stats, rng = self.tree, self.stats, self.rng
+        starts = self.instance.starts
+        prios = self.dist[np.arange(self.n), starts] / float(max(1, self.neighbors.shape[0]))
+        root = tree.add(starts, prios, -1, 0, _heuristic(starts, self.dist))
+        self.explored[starts.tobytes()] = root
+        self.open.append(root)
+        goals_key = self.goals.tobytes()
+        max_nodes = self.planner.max_nodes
+        while self.open:
+            if self.deadline.expired():
+                return ("solved" if self.goal >= 0 else "timeout"), self.goal
+            if max_nodes is not None and len(tree) >= max_nodes and self.goal < 0:
+                return "node_limit", -1
+            stats.hl_expanded += 1
+            front = True
+            node = self.open[-1]
+            if self.goal >= 0 and rng.random() < RANDOM_PICK:
+                node = self.open[int(rng.integers(len(self.open)))]
+                front = False
+            if self.goal >= 0 and tree.f(node) >= tree.g[self.goal]:
+                if front:
+                    self.open.pop()
+                continue
+            if self.goal < 0 and tree.configs[node].tobytes() == goals_key:
+                self._found(node)
+                if not self.planner.anytime:
+                    return "solved", node
+                continue
+            constraint = self._next_constraint(node)
+            if constraint is None:
+                if front:
+                    self.open.pop()
+                continue
+            successor = self._generate(node, constraint)
+            if successor is None:
+                continue
+            key = successor.tobytes()
+            known = self.explored.get(key)
+            if known is not None:
+                self._rewrite(node, known)
+                self.open.append(known if rng.random() >= RANDOM_INSERT_INIT else root)
+            else:
+                self.open.append(self._create(successor, node))
+        if self.goal >= 0:
+            stats.extra["sol_optimal"] = True
+            return "solved", self.goal
+        return "infeasible", -1
+
+    def _found(self, node: int) -> None:
+        self.goal = node
+        self.first_paths = self.paths(node)
+        self.stats.extra["first_solution_s"] = self.deadline.elapsed()
+        self.stats.extra["first_sum_of_costs"] = _soc(self.first_paths)
+        self.stats.extra["first_sum_of_loss"] = int(self.tree.g[node])
+
+    def _create(self, cfg: np.ndarray, parent: int) -> int:
+        tree = self.tree
+        _child_priorities(tree.prios[parent], cfg, self.dist, self.child_prios)
+        g = tree.g[parent] + _edge_cost(tree.configs[parent], cfg, self.goals)
+        k = tree.add(cfg, self.child_prios, parent, g, _heuristic(cfg, self.dist))
+        self.explored[cfg.tobytes()] = k
+        return k
+
+    def _next_constraint(self, node: int) -> tuple[tuple, tuple] | None:
+        """Pop the node's next constraint set and queue its children (the next agent in the
+        node's priority order, each of its options, in random order)."""
+        queue = self.tree.ll[node]
+        if not queue:
+            return None
+        who, where = queue.popleft()
+        depth = len(who)
+        if depth < self.n:
+            order = self.tree.order[node]
+            if order is None:
+                order = np.argsort(-self.tree.prios[node], kind="stable")
+                self.tree.order[node] = order
+            agent = int(order[depth])
+            row = self.neighbors[self.tree.configs[node, agent]]
+            options = row[row >= 0]  # the wait column is the cell itself
+            who_next = (*who, agent)
+            for cell in self.rng.permutation(options).tolist():
+                queue.append((who_next, (*where, cell)))
+            self.stats.ll_generated += int(options.shape[0])
+        return who, where
+
+    def _generate(self, node: int, constraint: tuple[tuple, tuple]) -> np.ndarray | None:
+        """PIBT's successor of ``node`` under the constraint (None when PIBT fails)."""
+        tree = self.tree
+        cfg = tree.configs[node]
+        who, where = constraint
+        self.preset.fill(-1)
+        if who:
+            self.preset[list(who)] = where
+        greedy_preferences(self.neighbors, cfg, self.dist, rng=self.rng, out=self.prefs)
+        out = np.empty(self.n, dtype=np.int32)
+        self.stats.ll_calls += 1
+        _, ok = pibt_step(self.neighbors, cfg, self.prefs, tree.prios[node],
+                          swap=self.planner.swap, goal_dist=self.dist, preset=self.preset,
+                          scratch=self.scratch, out=out)
+        return out if ok else None
+
+    def _rewrite(self, src: int, dst: int) -> None:
+        """Link ``src -> dst`` and propagate lower g values (lacam3's Dijkstra by queue)."""
+        tree = self.tree
+        tree.neighbors[src].add(dst)
+        queue = deque([src])
+        while queue:
+            a = queue.popleft()
+            for b in tree.neighbors[a]:
+                g = tree.g[a] + _edge_cost(tree.configs[a], tree.configs[b], self.goals)
+                if g < tree.g[b]:
+                    tree.g[b] = g
+                    tree.parent[b] = a
+                    queue.append(b)
+                    if self.goal >= 0 and tree.f(b) < tree.g[self.goal]:
+                        self.open.append(b)
+
+    def paths(self, node: int) -> list[np.ndarray]:
+        """Per-agent paths from the start to ``node`` along parents."""
+        chain = []
+        while node >= 0:
+            chain.append(node)
+            node = self.tree.parent[node]
+        configs = self.tree.configs[np.array(chain[::-1], dtype=np.int64)]
+        return [strip_trailing_waits(configs[:, i]) for i in range(self.n)]

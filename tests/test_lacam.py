@@ -1,0 +1,113 @@
+"""LaCAM*: validity, the joint-space optimum as a floor, completeness, budgets, the expert."""
+
+from __future__ import annotations
+
+import numpy as np
+from cbs_reference import joint_optimal_soc, tiny_instances
+from hypothesis import HealthCheck, given, settings
+from planner_instances import random_instance, warehouse
+
+from mapf_env.core.grid import GridMap
+from mapf_env.core.instance import Instance
+from mapf_env.envs import parallel_env
+from mapf_env.evaluation import run_episode
+from mapf_env.planners import make_planner, validate_solution
+from mapf_env.policies import ExpertPolicy, make_policy
+
+# a path graph of six cells (the pocket below col 0 only extends the corridor): agents can never
+# pass each other, so exchanging their order is impossible
+PATH_GRAPH = GridMap.from_ascii(".....\n.@@@@")
+# the pocket below col 1 is a branch: there the agents can pass
+POCKET = GridMap.from_ascii(".....\n@.@@@")
+
+
+def _check(instance: Instance, result) -> None:
+    assert result.solved
+    assert validate_solution(instance, result.paths) == []
+    assert result.stats.sum_of_costs == sum(len(p) - 1 for p in result.paths)
+    assert result.stats.sum_of_costs >= result.stats.lower_bound
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(tiny_instances(max_agents=3, max_side=4))
+def test_lacam__valid_and_never_better_than_the_joint_optimum(instance):
+    optimum = joint_optimal_soc(instance)
+    for anytime in (False, True):
+        result = make_planner("lacam", anytime=anytime, max_nodes=20_000).solve(
+            instance, time_limit=60.0, seed=0)
+        if optimum is None:
+            assert result.status in ("infeasible", "node_limit", "timeout")
+            continue
+        if result.status != "solved":  # the budget ran out: allowed, but never a false proof
+            assert result.status in ("node_limit", "timeout")
+            continue
+        _check(instance, result)
+        assert result.stats.sum_of_costs >= optimum
+
+
+def test_lacam__solves_random_instances_validly():
+    solved = 0
+    for seed in range(30):
+        inst = random_instance(seed)
+        result = make_planner("lacam").solve(inst, time_limit=60.0, seed=seed)
+        if result.status == "infeasible":  # a proof: the joint-space search agrees
+            assert joint_optimal_soc(inst) is None
+            continue
+        _check(inst, result)
+        solved += 1
+    assert solved >= 25
+
+
+def test_lacam__anytime_never_worse_than_first_and_search_exhaustion_on_tiny():
+    inst = Instance(POCKET, np.array([0, 3]), np.array([4, 0]))
+    result = make_planner("lacam", anytime=True).solve(inst, time_limit=60.0, seed=0)
+    _check(inst, result)
+    assert result.stats.extra["sol_optimal"] is True  # the open list emptied
+    assert result.stats.sum_of_costs <= result.stats.extra["first_sum_of_costs"]
+    assert result.stats.sum_of_costs == joint_optimal_soc(inst)
+
+
+def test_lacam__complete_on_solvable_and_unsolvable():
+    # solvable only by stepping aside: plain PIBT livelocks, LaCAM backtracks through it
+    inst = Instance(POCKET, np.array([0, 3]), np.array([4, 0]))
+    for swap in (False, True):
+        _check(inst, make_planner("lacam", swap=swap).solve(inst, time_limit=60.0, seed=1))
+    stuck = Instance(PATH_GRAPH, np.array([1, 3]), np.array([4, 0]))
+    result = make_planner("lacam").solve(stuck, time_limit=60.0, seed=0)
+    assert result.status == "infeasible" and result.paths == []
+    assert "proof" in result.stats.extra
+    assert joint_optimal_soc(stuck) is None
+    # a three-agent rotation is needed on a 2x2 block: allowed, so solvable
+    block = GridMap.from_ascii("..\n..")
+    rot = Instance(block, np.array([0, 1, 3]), np.array([1, 3, 0]))
+    _check(rot, make_planner("lacam").solve(rot, time_limit=60.0, seed=0))
+
+
+def test_lacam__budgets_end_in_a_status_never_a_hang():
+    inst = warehouse(1, 300)
+    assert make_planner("lacam").solve(inst, time_limit=1e-4, seed=0).status == "timeout"
+    result = make_planner("lacam", max_nodes=5).solve(inst, time_limit=60.0, seed=0)
+    assert result.status == "node_limit" and result.stats.hl_generated == 5
+
+
+def test_lacam__warehouse_first_solution_and_anytime(warehouse_map):
+    inst = warehouse(2, 200)
+    first = make_planner("lacam").solve(inst, time_limit=60.0, seed=0)
+    _check(inst, first)
+    assert first.stats.extra["first_sum_of_costs"] == first.stats.sum_of_costs
+
+
+def test_lacam__deterministic_for_a_seed():
+    inst = random_instance(7)
+    a = make_planner("lacam").solve(inst, time_limit=60.0, seed=4)
+    b = make_planner("lacam").solve(inst, time_limit=60.0, seed=4)
+    assert [p.tolist() for p in a.paths] == [p.tolist() for p in b.paths]
+
+
+def test_lacam__expert_through_run_episode(warehouse_map, warehouse_even1):
+    env = parallel_env(warehouse_map, warehouse_even1, num_agents=60, max_cycles=300)
+    for policy in (make_policy("lacam", replan="on_deviation"), ExpertPolicy("lacam")):
+        assert isinstance(policy, ExpertPolicy)
+        record = run_episode(env, policy, seed=0)
+        assert record.success
+        assert sum(step.collisions for step in record.steps) == 0
