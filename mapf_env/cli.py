@@ -8,6 +8,7 @@
     mapf-env download NAME...           fetch and verify MovingAI benchmark files
     mapf-env train ...                  train a learned policy (with the rl extra; mapf_env.rl.cli)
     mapf-env gui [--map M --scen S ...] the desktop simulation GUI (with the gui extra; mapf_env.gui)
+    mapf-env ros2 planner|sim|controller the thesis's ROS 2 nodes over DDS (ros2 extra; mapf_env.ros2)
 
 Every command has ``--help``. Tables go to stdout, progress bars (tqdm when installed) and
 errors to stderr. Exit codes: 0 success, 1 a run finished but failed (e.g. download refused),
@@ -32,7 +33,7 @@ PROG = "mapf-env"
 OPTIONAL_MODULES = {
     "torch": "rl", "stable_baselines3": "rl", "sb3_contrib": "rl", "tqdm": "rl", "rich": "rl",
     "matplotlib": "viz", "pygame": "viz", "PIL": "viz", "PySide6": "gui",
-    "tensorboard": "tensorboard",
+    "tensorboard": "tensorboard", "cyclonedds": "ros2", "rosbags": "ros2",
 }
 
 
@@ -361,6 +362,9 @@ def build_parser() -> argparse.ArgumentParser:
     from mapf_env.gui.app import add_subparser as add_gui_subparser  # PySide6 loads on use
 
     add_gui_subparser(sub)
+    from mapf_env.ros2.cli import add_subparser as add_ros2_subparser  # cyclonedds loads on use
+
+    add_ros2_subparser(sub)
     return parser
 
 

@@ -67,6 +67,11 @@ class InvalidActionError(MapfEnvError):
     """
 
 
+class MessageError(MapfEnvError):
+    """A ROS 2 / DDS message (``mapf_env.ros2``) that cannot be decoded or does not describe a
+    valid instance (truncated payload, a robot off the map, duplicate robot ids, ...)."""
+
+
 __all__ = [
     "DatasetError",
     "EnvConfigError",
@@ -74,6 +79,7 @@ __all__ = [
     "InvalidActionError",
     "MapFormatError",
     "MapfEnvError",
+    "MessageError",
     "PlannerError",
     "RenderError",
     "ScenarioError",

@@ -1,0 +1,2 @@
+bool visited
+mapf_interfaces/Position position
