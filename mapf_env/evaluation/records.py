@@ -9,7 +9,18 @@ Cost definition (DESIGN.md), computed from the env's trajectory: an agent's cost
 which it reaches its goal for the last time and stays there until the episode ends; an agent that
 starts on its goal and never leaves costs 0. An agent that is not on its goal when the episode ends
 costs the number of steps run (so failed episodes still have a comparable, pessimistic SOC).
-Sum of costs is the sum over agents; makespan the largest cost.
+Sum of costs is the sum over agents; makespan the largest cost. With several checkpoints per
+agent (one-shot), "its goal" is its last checkpoint with all earlier ones visited (the env's
+``at_goal`` means exactly that), so the cost is the step at which it finished its sequence for
+the last time and stayed; the lower bound sums the shortest-path lengths of its legs.
+
+Goals and throughput (the lifelong metric, POGEMA's ``avg_throughput``): ``goals_reached[i]`` is
+the number of checkpoints agent ``i`` visited during the episode (the env's step rule: standing
+on its current goal after a step; positions at reset count for nothing), a step's
+``goals_reached`` those visited in that step summed over agents, and ``throughput`` their sum
+over the episode divided by the steps run. In lifelong mode ``success`` means the episode ran
+to ``max_cycles`` without being aborted, and SOC / makespan are computed by the rule above but
+carry little meaning.
 
 Files: :func:`write_json` writes all episodes with their steps to one JSON document;
 :func:`write_csv` writes one row per episode to ``<name>.csv`` and one row per step to
@@ -54,6 +65,7 @@ class StepRecord:
             ``"policy"``; see :class:`mapf_env.policies.base.ActInfo`).
         failure: ``""``, or the reason a planner call gave no plan (``"timeout"`` ...).
         plan_cost: sum of costs of the plan the policy follows, from this step on (-1: none).
+        goals_reached: checkpoints visited in this step, summed over agents.
         planner_stats: the call's statistics, None when no planner was called.
     """
 
@@ -69,6 +81,7 @@ class StepRecord:
     plan_source: str = "policy"
     failure: str = ""
     plan_cost: int = -1
+    goals_reached: int = 0
     planner_stats: PlannerStats | None = None
 
     @property
@@ -117,6 +130,9 @@ class EpisodeRecord:
         planner_calls, planner_failures: planner calls and calls without a plan.
         lower_bound_soc: sum of the agents' single-agent shortest path lengths at the start.
         agent_costs: cost per agent (possible_agents order).
+        task_mode: the env's ``"one_shot"`` or ``"lifelong"``.
+        goals_reached: checkpoints visited per agent (possible_agents order).
+        throughput: goals reached per step, summed over agents (module docstring).
         params: policy and env parameters (replan mode, time limit, max_cycles ...).
         steps: the step records.
     """
@@ -142,10 +158,18 @@ class EpisodeRecord:
     planner_failures: int = 0
     lower_bound_soc: int = 0
     agent_costs: list[int] = field(default_factory=list)
+    task_mode: str = "one_shot"
+    goals_reached: list[int] = field(default_factory=list)
+    throughput: float = 0.0
     params: dict[str, Any] = field(default_factory=dict)
     steps: list[StepRecord] = field(default_factory=list)
 
     # -- derived figures (the thesis's terms) -----------------------------------------------------
+    def throughput_over_steps(self) -> np.ndarray:
+        """Cumulative throughput after each step: goals reached so far / steps so far."""
+        reached = np.cumsum([s.goals_reached for s in self.steps], dtype=np.float64)
+        return reached / np.arange(1, reached.shape[0] + 1) if reached.size else reached
+
     def planner_runtimes(self) -> np.ndarray:
         """The planner's runtime (``stats.runtime_s``) of every step that called it."""
         return np.array([s.planner_stats.runtime_s for s in self.steps
@@ -182,6 +206,7 @@ class EpisodeRecord:
     def to_dict(self) -> dict[str, Any]:
         data = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         data["agent_costs"] = [int(c) for c in self.agent_costs]
+        data["goals_reached"] = [int(c) for c in self.goals_reached]
         data["params"] = dict(self.params)
         data["steps"] = [s.to_dict() for s in self.steps]
         return data

@@ -36,7 +36,7 @@ def format_table(headers: Sequence[str], rows: Sequence[Sequence[object]], *,
 
 
 EPISODE_HEADERS = ("policy", "scenario", "agents", "success", "steps", "SOC", "lower bound",
-                   "max s/step", "mean s/step", "calls", "failed", "wall s", "overhead")
+                   "goals", "throughput", "max s/step", "mean s/step", "calls", "failed", "wall s", "overhead")
 
 
 def episode_rows(records: Sequence[EpisodeRecord]) -> list[list[object]]:
@@ -44,7 +44,8 @@ def episode_rows(records: Sequence[EpisodeRecord]) -> list[list[object]]:
     for r in records:
         rows.append([
             r.policy, r.scenario, r.num_agents, "yes" if r.success else ("aborted" if r.aborted else "no"),
-            r.num_steps, r.sum_of_costs, r.lower_bound_soc, fmt_seconds(r.max_step_runtime_s),
+            r.num_steps, r.sum_of_costs, r.lower_bound_soc, sum(r.goals_reached),
+            f"{r.throughput:.3f}", fmt_seconds(r.max_step_runtime_s),
             fmt_seconds(r.mean_step_runtime_s), r.planner_calls, r.planner_failures,
             fmt_seconds(r.wall_time_s), _overhead_cell(r),
         ])

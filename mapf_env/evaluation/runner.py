@@ -194,6 +194,8 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
 
     at_goal = first.starts == first.goals
     arrival = np.zeros(len(agents), dtype=np.int64)   # last step at which each agent arrived
+    reached_total = 0
+    has_goals = hasattr(base, "goals_reached")
     steps: list[StepRecord] = []
     failures = 0
     aborted = ""
@@ -213,6 +215,10 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
         info = getattr(policy, "last_info", None)
         step = StepRecord(step=t - 1, action_time_s=t1 - t0, env_step_time_s=t2 - t1,
                           agents_at_goal=on_goal, collisions=collisions, invalid_actions=invalid)
+        if has_goals:
+            total = int(base.goals_reached.sum())
+            step.goals_reached = total - reached_total
+            reached_total = total
         if info is not None:
             step.planner_called = info.planner_called
             step.planner_status = info.planner_status
@@ -238,23 +244,47 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
 
     num_steps = len(steps)
     costs = np.where(at_goal, arrival, num_steps)
+    task_mode = str(getattr(base, "task_mode", "one_shot"))
+    reached = (base.goals_reached if has_goals else at_goal.astype(np.int64)).tolist()
+    success = bool(at_goal.all()) if task_mode != "lifelong" else (truncated and not aborted)
     record = EpisodeRecord(
         policy=policy_name(policy), map_name=first.grid.name,
         scenario=scenario if scenario is not None else first.name.split("@t=")[0],
         num_agents=len(agents), selection=selection, seed=seed,
-        success=bool(at_goal.all()), sum_of_costs=int(costs.sum()),
+        success=success, sum_of_costs=int(costs.sum()),
         makespan=int(costs.max()) if costs.size else 0, num_steps=num_steps,
         terminated=terminated, truncated=truncated, aborted=aborted, wall_time_s=wall,
         action_time_s=float(sum(s.action_time_s for s in steps)),
         planner_time_s=float(sum(s.planner_wall_s for s in steps)),
         env_step_time_s=float(sum(s.env_step_time_s for s in steps)),
         planner_calls=sum(s.planner_called for s in steps), planner_failures=failures,
-        lower_bound_soc=int(first.shortest_path_lengths().sum()),
-        agent_costs=[int(c) for c in costs],
+        lower_bound_soc=_lower_bound(base, first, task_mode),
+        agent_costs=[int(c) for c in costs], task_mode=task_mode,
+        goals_reached=[int(c) for c in reached],
+        throughput=float(sum(reached)) / num_steps if num_steps else 0.0,
         params={**_policy_params(policy), "max_cycles": getattr(base, "max_cycles", None)},
         steps=steps,
     )
     return record
+
+
+def _lower_bound(base: Any, first: Any, task_mode: str) -> int:
+    """Sum over agents of the shortest-path lengths of their legs (start -> checkpoint 0 ->
+    checkpoint 1 ...); the first leg alone in lifelong mode, where sequences never end."""
+    task_state = getattr(base, "task_state", None)
+    if task_state is None or task_mode == "lifelong":
+        return int(first.shortest_path_lengths().sum())
+    tasks = task_state()
+    if tasks.cells.shape[0] == first.num_agents:
+        return int(first.shortest_path_lengths().sum())
+    grid = first.grid
+    total = 0
+    for i in range(first.num_agents):
+        prev = int(first.starts[i])
+        for cell in tasks.checkpoints(i).tolist():
+            total += int(grid.distances(cell)[prev])
+            prev = cell
+    return total
 
 
 # ---------------------------------------------------------------------------------------------

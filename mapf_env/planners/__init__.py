@@ -28,6 +28,7 @@ register_planner("pbs", "mapf_env.planners.pbs:PBS")
 register_planner("pp", "mapf_env.planners.pp:PrioritizedPlanner")
 register_planner("pibt", "mapf_env.planners.pibt_planner:PIBTPlanner")
 register_planner("lacam", "mapf_env.planners.lacam:LaCAM")
+register_planner("rhcr", "mapf_env.planners.rhcr:RHCR")
 
 # Heavy modules (numba kernels) load on first use.
 _LAZY = {

@@ -65,6 +65,10 @@ class PBS:
         max_hl_nodes: expand at most this many priority-tree nodes, then stop with
             ``"node_limit"`` (None: no limit besides time).
         max_ll_nodes: generated-node budget of each SIPP call (bounds memory).
+        window: None (classic PBS), or ``w >= 1``: resolve collisions only at steps ``t <= w``
+            (windowed PBS, the planner of RHCR, :mod:`mapf_env.planners.rhcr`): higher-priority
+            paths are avoided only within the window, and a node with no collision at
+            ``t <= w`` is a solution. Paths still run to the goals.
 
     ``solve`` is deterministic: ``seed`` is accepted for the planner protocol and not used.
     """
@@ -72,7 +76,7 @@ class PBS:
     name = "pbs"
 
     def __init__(self, *, conflict_selection: str = "latest", max_hl_nodes: int | None = None,
-                 max_ll_nodes: int = 10_000_000) -> None:
+                 max_ll_nodes: int = 10_000_000, window: int | None = None) -> None:
         if conflict_selection not in _SELECTIONS:
             raise PlannerError(f"expected conflict_selection in {_SELECTIONS}, "
                                f"found {conflict_selection!r}")
@@ -83,6 +87,9 @@ class PBS:
         self.conflict_selection = conflict_selection
         self.max_hl_nodes = None if max_hl_nodes is None else int(max_hl_nodes)
         self.max_ll_nodes = int(max_ll_nodes)
+        if window is not None and (isinstance(window, bool) or int(window) < 1):
+            raise PlannerError(f"expected window >= 1 or None, found {window!r}")
+        self.window = None if window is None else int(window)
 
     def __repr__(self) -> str:
         return (f"PBS(conflict_selection={self.conflict_selection!r}, "
@@ -171,8 +178,9 @@ class _Search:
         self.num_agents = instance.num_agents
         self.sipp = SIPP(instance, max_nodes=planner.max_ll_nodes)
         self.table = PathTable(instance.grid.num_cells, self.num_agents,
-                               capacity=4 * int(instance.shortest_path_lengths().sum()) + 1024)
-        self.stats = PlannerStats(algorithm="pbs")
+                               capacity=4 * int(instance.shortest_path_lengths().sum()) + 1024,
+                               window=planner.window)
+        self.stats = PlannerStats(algorithm=str(planner.name))
         self.time_sipp = 0.0
         self.time_conflicts = 0.0
 
@@ -316,6 +324,8 @@ class _Search:
         stats.phase_s["high_level"] = max(
             0.0, stats.runtime_s - self.time_sipp - self.time_conflicts)
         stats.extra["conflict_selection"] = self.planner.conflict_selection
+        if self.planner.window is not None:
+            stats.extra["window"] = self.planner.window
         if status == "infeasible":
             stats.extra["proof"] = "priority tree exhausted"
         if solution is None:

@@ -19,6 +19,11 @@ Which paths a search must avoid is decided per call by a *role* per agent:
 
 The same table answers "which agents does this path collide with" (:meth:`PathTable.colliding`),
 the conflict detection of PBS, in O(path length x entries per visited cell).
+
+A *windowed* table (``window=w``, RHCR) keeps only steps ``0 .. w`` of every path: a path
+shorter than that rests at its last cell until ``w``, and nothing is stored after ``w`` (the
+last stay ends at ``w + 1``), so a search against it avoids the others only within the window
+and collisions are reported only at steps ``t <= w``.
 """
 
 from __future__ import annotations
@@ -81,8 +86,9 @@ def _push_entry(ent, head, agent_head, free_stack, meta, agent, cell, kind, a, b
 
 
 @nb.njit(cache=True, nogil=True)
-def _set_path(ent, head, agent_head, free_stack, meta, agent, path):
-    """Replace ``agent``'s entries by those of ``path`` (the caller ensures free capacity)."""
+def _set_path(ent, head, agent_head, free_stack, meta, agent, path, end_time):
+    """Replace ``agent``'s entries by those of ``path`` (the caller ensures free capacity); the
+    last stay lasts until ``end_time`` (INF_TIME, or ``w + 1`` in a windowed table)."""
     _remove_agent(ent, head, agent_head, free_stack, meta, agent)
     length = path.shape[0]
     i = 0
@@ -91,7 +97,7 @@ def _set_path(ent, head, agent_head, free_stack, meta, agent, path):
         j = i
         while j + 1 < length and path[j + 1] == cell:
             j += 1
-        end = j + 1 if j + 1 < length else INF_TIME
+        end = j + 1 if j + 1 < length else end_time
         _push_entry(ent, head, agent_head, free_stack, meta, agent, cell, KIND_STAY, i, end)
         if j + 1 < length:
             _push_entry(ent, head, agent_head, free_stack, meta, agent, path[j + 1], KIND_MOVE,
@@ -126,10 +132,14 @@ class PathTable:
         num_cells: cells of the map (flat ids ``0 .. num_cells - 1``).
         num_agents: agents ``0 .. num_agents - 1``.
         capacity: initial number of entries (grows as needed).
+        window: None, or ``w``: keep only steps ``0 .. w`` of every path (module docstring).
     """
 
-    def __init__(self, num_cells: int, num_agents: int, capacity: int = 4096) -> None:
+    def __init__(self, num_cells: int, num_agents: int, capacity: int = 4096,
+                 window: int | None = None) -> None:
         capacity = max(int(capacity), 16)
+        self.window = None if window is None else int(window)
+        self._end = INF_TIME if window is None else np.int32(int(window) + 1)
         self.num_cells = int(num_cells)
         self.num_agents = int(num_agents)
         self.ent = np.zeros((capacity, ENTRY_FIELDS), dtype=np.int32)
@@ -171,10 +181,17 @@ class PathTable:
                           agent)
             self.paths[agent] = None
             return
-        cells = np.ascontiguousarray(path, dtype=np.int32)
+        cells = np.ascontiguousarray(self._windowed(path), dtype=np.int32)
         self._reserve(2 * len(cells))
-        _set_path(self.ent, self.head, self.agent_head, self.free_stack, self.meta, agent, cells)
+        _set_path(self.ent, self.head, self.agent_head, self.free_stack, self.meta, agent, cells,
+                  self._end)
         self.paths[agent] = path  # the caller's object: sync() compares identities
+
+    def _windowed(self, path: np.ndarray) -> np.ndarray:
+        """Steps ``0 .. w`` of ``path`` in a windowed table (a path's cell at step ``w`` then
+        "rests" there, which within the window is where it is), else all of it."""
+        w = self.window
+        return path if w is None or len(path) <= w + 1 else path[:w + 1]
 
     def sync(self, paths: Sequence[np.ndarray | None]) -> None:
         """Load ``paths`` (one per agent), rewriting only agents whose path object changed."""
@@ -186,8 +203,8 @@ class PathTable:
     def colliding(self, path: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """Agents (ascending ids, among ``mask``) whose stored paths collide with ``path``."""
         out = np.zeros(self.num_agents, dtype=np.bool_)
-        colliding_agents(np.ascontiguousarray(path, dtype=np.int32), self.ent, self.head,
-                         mask, out)
+        colliding_agents(np.ascontiguousarray(self._windowed(path), dtype=np.int32), self.ent,
+                         self.head, mask, out)
         return np.flatnonzero(out)
 
     def colliding_pairs(self) -> list[tuple[int, int]]:

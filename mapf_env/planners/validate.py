@@ -54,7 +54,7 @@ def makespan(paths: Sequence[Sequence[int]]) -> int:
 
 
 def validate_solution(instance: Instance, paths: Sequence[Sequence[int]], *,
-                      max_errors: int = 50) -> list[str]:
+                      max_errors: int = 50, window: int | None = None) -> list[str]:
     """Check ``paths`` against ``instance``; return the violations found (empty list = valid).
 
     Args:
@@ -62,6 +62,9 @@ def validate_solution(instance: Instance, paths: Sequence[Sequence[int]], *,
         paths: one sequence of flat cell ids per agent, in agent order.
         max_errors: stop collecting after this many messages (a last line then says that the
             list was cut); conflicts are reported per (pair of agents, time step).
+        window: None (everything), or ``w``: conflicts are checked only at steps ``t <= w``
+            (vertex conflicts at ``t <= w``, swaps between ``t`` and ``t + 1 <= w``), the
+            guarantee of a windowed planner (RHCR); paths are checked in full.
 
     Returns:
         Human-readable messages, e.g. ``"vertex conflict: agents 2 and 5 at (3, 4) at t=7"``.
@@ -82,7 +85,7 @@ def validate_solution(instance: Instance, paths: Sequence[Sequence[int]], *,
     if errors:  # conflicts are meaningless on malformed paths
         return _truncate(errors, max_errors)
 
-    errors.extend(_conflicts(cells_per_agent, width, max_errors + 1))
+    errors.extend(_conflicts(cells_per_agent, width, max_errors + 1, window))
     return _truncate(errors, max_errors)
 
 
@@ -132,10 +135,14 @@ def _check_single_path(agent: int, path: Sequence[int], instance: Instance, heig
     return cells, problems
 
 
-def _conflicts(cells_per_agent: list[list[int]], width: int, limit: int) -> list[str]:
-    """Vertex and swap conflicts, agents waiting at their goals after their last step."""
+def _conflicts(cells_per_agent: list[list[int]], width: int, limit: int,
+               window: int | None = None) -> list[str]:
+    """Vertex and swap conflicts, agents waiting at their goals after their last step (only
+    up to step ``window`` when given)."""
     found: list[str] = []
     horizon = max((len(c) for c in cells_per_agent), default=0)
+    if window is not None:
+        horizon = min(horizon, int(window))
 
     def at(agent: int, t: int) -> int:
         cells = cells_per_agent[agent]

@@ -19,7 +19,22 @@ Replanning modes:
   still obstacles; the planner may move them aside and back).
 * ``"on_deviation"``: plan once, then replan only when the observed positions differ from the
   plan's cells for the current step (``positions != plan[:, k]``) or the goals changed.
-* ``"once"``: plan once per episode and follow that plan to its end.
+* ``"once"``: plan once per episode and follow that plan to its end (replanning only when the
+  goals change).
+* ``"periodic"`` (RHCR, :mod:`mapf_env.planners.rhcr`): a new plan every ``period`` steps
+  (default: the planner's ``period`` attribute, else 1), or earlier when the positions leave the
+  plan; goals that change in between do not trigger a replan (the agent waits at the goal it
+  reached until the next plan), and each new plan replaces the old one (no ``switch`` rule: a
+  windowed plan is only conflict-free for its window).
+
+Goals that change (checkpoint sequences, lifelong mode): the instance always carries each
+agent's *current* goal, so every mode replans toward it: a plan's goals are compared with the
+instance's at every step, and a plan made for other goals is never kept (``"if_better"`` only
+compares plans for the same goals). Planners treat a current goal as where the agent stays,
+which for an intermediate checkpoint is conservative (the next one appears once it is visited);
+agents whose current goals coincide cannot all stay there, which a planner without a window
+(CBS, PBS) reports as a failure -- use a windowed planner (``"rhcr"``) or PIBT for lifelong
+streams whose goals may coincide.
 
 Switching plans (``switch=``): when the planner returns a plan while the current plan is still
 consistent with the observed state, ``"if_better"`` (default) adopts the new plan only if its sum
@@ -53,8 +68,8 @@ from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Planner, PlanResult, make_planner
 from mapf_env.policies.base import ActInfo, instance_agents
 
-ReplanMode = Literal["every_step", "on_deviation", "once"]
-REPLAN_MODES: tuple[str, ...] = ("every_step", "on_deviation", "once")
+ReplanMode = Literal["every_step", "on_deviation", "once", "periodic"]
+REPLAN_MODES: tuple[str, ...] = ("every_step", "on_deviation", "once", "periodic")
 SwitchRule = Literal["if_better", "always"]
 SWITCH_RULES: tuple[str, ...] = ("if_better", "always")
 
@@ -89,7 +104,8 @@ class ExpertPolicy:
 
     def __init__(self, planner: str | Planner, *, replan: ReplanMode = "every_step",
                  time_limit: float = 60.0, switch: SwitchRule = "if_better", seed: int | None = None,
-                 name: str | None = None, **planner_options: Any) -> None:
+                 name: str | None = None, period: int | None = None,
+                 **planner_options: Any) -> None:
         if replan not in REPLAN_MODES:
             raise PlannerError(f"expected replan in {list(REPLAN_MODES)}, found {replan!r}")
         if switch not in SWITCH_RULES:
@@ -108,6 +124,10 @@ class ExpertPolicy:
                     f"expected a planner name or an object with a solve() method, found {planner!r}")
             self.planner = planner
         self.replan: ReplanMode = replan
+        period = getattr(self.planner, "period", 1) if period is None else period
+        if isinstance(period, bool) or int(period) < 1:
+            raise PlannerError(f"expected period >= 1, found {period!r}")
+        self.period = int(period)
         self.switch: SwitchRule = switch
         self.time_limit = float(time_limit)
         self.seed = seed
@@ -195,7 +215,10 @@ class ExpertPolicy:
             return True
         if self.replan == "on_deviation":
             return not self._consistent(instance)
-        return False
+        if self.replan == "periodic":
+            return self._step >= self.period or not np.array_equal(
+                self._plan.cells(self._step), instance.starts)
+        return not np.array_equal(self._plan.goals, instance.goals)   # "once": new goals
 
     def _call_planner(self, instance: Instance, agents: list[str], info: ActInfo) -> None:
         seed = self.seed if self.seed is not None else self._episode_seed
@@ -209,7 +232,8 @@ class ExpertPolicy:
         info.planner_stats = result.stats
         if result.solved:
             plan = _Plan.checked(result, instance)
-            if (self.switch == "if_better" and self._consistent(instance)
+            if (self.switch == "if_better" and self.replan != "periodic"
+                    and self._consistent(instance)
                     and plan.remaining_cost(0) >= self._remaining_cost()):
                 info.plan_source = "previous"
                 return

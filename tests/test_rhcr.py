@@ -1,0 +1,91 @@
+"""RHCR: windowed PBS plans are conflict-free within the window; the env executes them."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import mapf_env
+from mapf_env import GridMap, Instance, PlannerError
+from mapf_env.evaluation import run_episode
+from mapf_env.planners import make_planner, validate_solution
+from mapf_env.planners.pbs import PBS
+from mapf_env.planners.rhcr import RHCR
+from mapf_env.policies import ExpertPolicy, make_policy
+
+# two agents swap ends of a corridor with one side pocket: classic PBS has to order them for
+# the whole horizon; with a window of 1 only the first step must be free of collisions
+CORRIDOR = GridMap.from_ascii(".....\n@.@@@", name="pocket")
+
+
+def _instance(grid, starts, goals):
+    return Instance(grid, grid.cell_ids(np.array(starts)), grid.cell_ids(np.array(goals)))
+
+
+def test_window__later_collisions_are_ignored():
+    inst = _instance(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)])
+    result = RHCR(window=1, period=1).solve(inst, time_limit=10.0)
+    assert result.status == "solved"
+    assert validate_solution(inst, result.paths, window=1) == []
+    # the straight shortest paths meet after step 1: ignored by the windowed planner
+    assert validate_solution(inst, result.paths) != []
+    full = PBS().solve(inst, time_limit=10.0)
+    assert full.status == "solved" and validate_solution(inst, full.paths) == []
+
+
+@pytest.mark.parametrize("window", [1, 2, 3, 5, 8])
+def test_window__random_instances_conflict_free_within_the_window(window):
+    grid = mapf_env.maps.random_map(12, 12, 0.2, seed=3)
+    from mapf_env.scenarios import generate_instance
+
+    for seed in range(4):
+        inst = generate_instance(grid, 25, seed=seed)
+        result = RHCR(window=window, period=1).solve(inst, time_limit=20.0)
+        assert result.status == "solved"
+        assert validate_solution(inst, result.paths, window=window) == []
+        assert result.stats.extra["window"] == window
+
+
+def test_options_and_registry():
+    planner = make_planner("rhcr", window=7, period=3)
+    assert isinstance(planner, RHCR) and planner.window == 7 and planner.period == 3
+    with pytest.raises(PlannerError):
+        RHCR(window=2, period=3)
+    with pytest.raises(PlannerError):
+        PBS(window=0)
+    policy = make_policy("rhcr:window=6:period=2")
+    assert isinstance(policy, ExpertPolicy) and policy.replan == "periodic"
+    assert policy.period == 2 and policy.name == "rhcr:window=6:period=2"
+
+
+class _Recorder(ExpertPolicy):
+    """RHCR policy that keeps each new plan and the step it was made."""
+
+    def __init__(self, **kw):
+        super().__init__(RHCR(**kw), replan="periodic")
+        self.plans = []
+
+    def act(self, env, observations):
+        actions = super().act(env, observations)
+        if self.last_info.plan_source == "new":
+            self.plans.append((env.unwrapped.num_steps, self._plan.padded(0)))
+        return actions
+
+
+def test_env_executes_the_windowed_plans_exactly_in_lifelong_mode():
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    env = mapf_env.parallel_env(grid, None, num_agents=12, goals="warehouse",
+                                task_mode="lifelong", max_cycles=60)
+    policy = _Recorder(window=4, period=3)
+    trail = []
+    rec = run_episode(env, policy, seed=2,
+                      on_step=lambda e, s: trail.append(e.unwrapped.positions))
+    assert rec.planner_failures == 0 and rec.num_steps == 60
+    assert sum(s.collisions for s in rec.steps) == 0   # nothing blocked: plans executed
+    assert sum(rec.goals_reached) > 0
+    for t0, plan in policy.plans:
+        # the first `period` planned steps are exactly where the agents went
+        for k in range(1, 4):
+            if t0 + k - 1 < len(trail):
+                assert trail[t0 + k - 1].tolist() == plan[:, min(k, plan.shape[1] - 1)].tolist()
+    assert {t0 for t0, _ in policy.plans} >= {0, 3, 6}
