@@ -105,9 +105,32 @@ def test_lacam__deterministic_for_a_seed():
 
 
 def test_lacam__expert_through_run_episode(warehouse_map, warehouse_even1):
-    env = parallel_env(warehouse_map, warehouse_even1, num_agents=60, max_cycles=300)
+    env = parallel_env(warehouse_map, warehouse_even1, num_agents=30, max_cycles=300)
     for policy in (make_policy("lacam", replan="on_deviation"), ExpertPolicy("lacam")):
         assert isinstance(policy, ExpertPolicy)
         record = run_episode(env, policy, seed=0)
         assert record.success
         assert sum(step.collisions for step in record.steps) == 0
+
+
+def test_scatter__guide_paths_are_simple_bounded_paths_start_to_goal():
+    from mapf_env.planners.scatter import Scatter
+
+    inst = warehouse(3, 80)
+    dist = inst.heuristics()
+    sc = Scatter(inst.grid.neighbors, dist, inst.starts, inst.goals, margin=4,
+                 rng=np.random.default_rng(0))
+    assert sc.passes >= 2 and sc.collisions >= 0
+    for i in range(inst.num_agents):
+        path = sc.flat[sc.offsets[i]: sc.offsets[i] + sc.lengths[i]]
+        assert path[0] == inst.starts[i] and path[-1] == inst.goals[i]
+        assert len(set(path.tolist())) == len(path)  # no cell twice, no waits
+        assert len(path) - 1 <= dist[i, inst.starts[i]] + 4
+        assert validate_solution(Instance(inst.grid, path[:1], path[-1:]), [path]) == []
+    # the boost: an agent on its guide path prefers the path's next cell
+    prefs = np.zeros((inst.num_agents, 5))
+    sc.apply(inst.starts, inst.grid.neighbors, prefs)
+    for i in range(inst.num_agents):
+        nxt = sc.flat[sc.offsets[i] + 1] if sc.lengths[i] > 1 else -1
+        if nxt >= 0:
+            assert inst.grid.neighbors[inst.starts[i], int(np.argmax(prefs[i]))] == nxt

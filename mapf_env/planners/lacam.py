@@ -9,7 +9,10 @@ being its cell and its neighbours. Expanding a node pops its next constraint set
 preferences with seeded noise, lacam3's swap operation when ``swap=True``) for a successor
 configuration that satisfies it. The first, empty constraint set gives PIBT's own choice, so the
 search follows PIBT while PIBT makes progress and backtracks through the constraint trees when it
-does not.
+does not. With ``scatter=True`` (default) every agent first gets a guide path (SUO,
+:mod:`mapf_env.planners.scatter`, at most half of the time limit), and PIBT prefers the guide
+path's next cell wherever the agent stands on it; this is lacam3's main lever on solution cost
+(first-solution SOC on warehouse-10-20-10-2-1 at N = 300: about 53,000 without, 32,500 with).
 
 * **Complete.** A node is dropped only when its constraint tree is exhausted, i.e. when every
   successor configuration was generated. So the search ends with ``"infeasible"`` exactly when
@@ -51,11 +54,12 @@ from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, strip_trailing_waits
 from mapf_env.planners.pibt import PIBTScratch, greedy_preferences, pibt_step
+from mapf_env.planners.scatter import Scatter
 
 __all__ = ["LaCAM"]
 
-RANDOM_INSERT_INIT = 0.1   # known successor: push the start instead (lacam3 RANDOM_INSERT_PROB1)
-RANDOM_PICK = 0.01         # after a solution: expand a random open node (RANDOM_INSERT_PROB2)
+RANDOM_INSERT_INIT = 0.001  # known successor: push the start instead (lacam3 CLI default)
+RANDOM_PICK = 0.01          # after a solution: expand a random open node (lacam3 default)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -132,6 +136,8 @@ class LaCAM:
         anytime: go on refining after the first solution until the time limit (default False:
             stop at the first solution, as an expert in the env loop wants).
         swap: lacam3's swap operation inside PIBT (default True).
+        scatter: guide paths (SUO) that PIBT prefers (default True).
+        scatter_margin: guide paths are at most this much longer than shortest (lacam3: 10).
         max_nodes: high-level node budget (None: unlimited).
 
     Deterministic for a given ``seed`` (tie-breaking noise, constraint order, random
@@ -140,16 +146,21 @@ class LaCAM:
 
     name = "lacam"
 
-    def __init__(self, *, anytime: bool = False, swap: bool = True,
-                 max_nodes: int | None = None) -> None:
+    def __init__(self, *, anytime: bool = False, swap: bool = True, scatter: bool = True,
+                 scatter_margin: int = 10, max_nodes: int | None = None) -> None:
         if max_nodes is not None and int(max_nodes) < 1:
             raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
+        if int(scatter_margin) < 0:
+            raise PlannerError(f"expected scatter_margin >= 0, found {scatter_margin}")
         self.anytime = bool(anytime)
         self.swap = bool(swap)
+        self.scatter = bool(scatter)
+        self.scatter_margin = int(scatter_margin)
         self.max_nodes = None if max_nodes is None else int(max_nodes)
 
     def __repr__(self) -> str:
-        return f"LaCAM(anytime={self.anytime}, swap={self.swap}, max_nodes={self.max_nodes})"
+        return (f"LaCAM(anytime={self.anytime}, swap={self.swap}, scatter={self.scatter}, "
+                f"max_nodes={self.max_nodes})")
 
     def solve(self, instance: Instance, *, time_limit: float = 60.0,
               seed: int | None = None) -> PlanResult:
@@ -205,6 +216,15 @@ class _Search:
         self.preset = np.empty(self.n, dtype=np.int32)
         self.child_prios = np.empty(self.n, dtype=np.float64)
         stats.lower_bound = int(instance.shortest_path_lengths().sum())
+        self.scatter: Scatter | None = None
+        if planner.scatter and self.n > 0:
+            # like lacam3: guide paths may take at most half of the time limit
+            budget = Deadline(max(1e-6, deadline.remaining() / 2))
+            self.scatter = Scatter(self.neighbors, self.dist, instance.starts, self.goals,
+                                   margin=planner.scatter_margin, rng=rng, deadline=budget)
+            stats.phase_s["scatter"] = budget.elapsed()
+            stats.extra["scatter_collisions"] = self.scatter.collisions
+            stats.extra["scatter_passes"] = self.scatter.passes
 
     # -- search --------------------------------------------------------------------------------
     def run(self) -> tuple[str, int]:
@@ -302,6 +322,8 @@ class _Search:
         if who:
             self.preset[list(who)] = where
         greedy_preferences(self.neighbors, cfg, self.dist, rng=self.rng, out=self.prefs)
+        if self.scatter is not None:
+            self.scatter.apply(cfg, self.neighbors, self.prefs)
         out = np.empty(self.n, dtype=np.int32)
         self.stats.ll_calls += 1
         _, ok = pibt_step(self.neighbors, cfg, self.prefs, tree.prios[node],

@@ -1,0 +1,297 @@
+"""Space utilisation optimisation (SUO; Han and Yu, ICRA 2022), as lacam3 uses it ("scatter").
+
+Before the search, every agent gets a guide path: a simple path (no waits, no cell twice) from
+its start to its goal at most ``margin`` moves longer than its shortest path, chosen to collide
+as little as possible with the other agents' guide paths, read as if all agents moved along them
+in lockstep (vertex collisions at the same time step, edge swaps, and passing a cell after the
+agent whose goal it is has arrived there). Agents are planned one after another in a random
+order, and the passes repeat while the total collision count falls (at least two passes), as in
+lacam3. PIBT then prefers, for an agent standing on its guide path, the next cell of that path
+over its distance-greedy choice (:meth:`Scatter.apply`); off the path the preferences are
+unchanged. This spreads agents over parallel aisles instead of sending them all down the same
+shortest corridor, which is where most of LaCAM's first-solution cost goes on warehouse maps.
+
+Each single-agent search is a best-first search over cells ordered by (collisions, g + h, cell),
+with ``g + 1 + h(next) <= shortest + margin`` as the bound. Collisions are counted against a
+``(cells, horizon)`` table of occupant counts (an edge swap is recognised when the two cells hold
+one agent each and it is the same one). The result is only guidance: correctness never depends
+on it.
+"""
+
+from __future__ import annotations
+
+import numba as nb
+import numpy as np
+
+from mapf_env.planners.base import Deadline
+
+__all__ = ["Scatter"]
+
+_SHIFT_C = 40   # heap key: collisions << 40 | f << 20 | (2**20 - 1 - g): deeper first on ties
+_SHIFT_F = 20
+_LOW = (1 << 20) - 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _heap_push(heap, load, size, key, item):
+    pos = size
+    while pos > 0:
+        parent = (pos - 1) >> 1
+        if heap[parent] <= key:
+            break
+        heap[pos] = heap[parent]
+        load[pos] = load[parent]
+        pos = parent
+    heap[pos] = key
+    load[pos] = item
+    return size + 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _heap_pop(heap, load, size):
+    top, item = heap[0], load[0]
+    size -= 1
+    if size > 0:
+        key, last = heap[size], load[size]
+        pos = 0
+        while True:
+            child = 2 * pos + 1
+            if child >= size:
+                break
+            if child + 1 < size and heap[child + 1] < heap[child]:
+                child += 1
+            if heap[child] >= key:
+                break
+            heap[pos] = heap[child]
+            load[pos] = load[child]
+            pos = child
+        heap[pos] = key
+        load[pos] = last
+    return top, item, size
+
+
+@nb.njit(cache=True, nogil=True)
+def _collisions(count, idsum, goal_time, src, dst, t):
+    """Collisions of moving ``src -> dst`` between ``t`` and ``t + 1`` against the table."""
+    horizon = count.shape[1]
+    c = 0
+    if t + 1 < horizon:
+        c += count[dst, t + 1]
+        if (count[src, t + 1] == 1 and count[dst, t] == 1
+                and idsum[src, t + 1] == idsum[dst, t]):
+            c += 1
+    if goal_time[dst] >= 0 and t + 1 > goal_time[dst]:
+        c += 1
+    return c
+
+
+@nb.njit(cache=True, nogil=True)
+def _path_collisions(count, idsum, goal_time, flat, lo, hi):
+    """Collisions of the path ``flat[lo:hi]`` against the table (the path itself not in it)."""
+    c = 0
+    for t in range(hi - lo - 1):
+        c += _collisions(count, idsum, goal_time, flat[lo + t], flat[lo + t + 1], t)
+    last = hi - lo - 1
+    goal = flat[hi - 1]
+    for t in range(last + 1, count.shape[1]):
+        c += count[goal, t]
+    return c
+
+
+@nb.njit(cache=True, nogil=True)
+def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign):
+    for t in range(hi - lo):
+        v = flat[lo + t]
+        count[v, t] += sign
+        idsum[v, t] += sign * (agent + 1)
+    goal_time[flat[hi - 1]] = (hi - lo - 1) if sign > 0 else -1
+
+
+@nb.njit(cache=True, nogil=True)
+def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time, closed_parent,
+            closed_g, used, heap, load, node_v, node_g, node_parent, out):
+    """Best-first search of the module docstring; writes the path into ``out`` and returns its
+    length in cells (0 when no path within the bound)."""
+    size = 0
+    pool = 0
+    node_v[0] = start
+    node_g[0] = 0
+    node_parent[0] = -1
+    pool = 1
+    size = _heap_push(heap, load, size, (np.int64(dist[agent, start]) << _SHIFT_F) | _LOW, 0)
+    nused = 0
+    found = -1
+    while size > 0:
+        key, node, size = _heap_pop(heap, load, size)
+        v = node_v[node]
+        if closed_g[v] >= 0:
+            continue
+        closed_g[v] = node_g[node]
+        closed_parent[v] = node_parent[node]
+        used[nused] = v
+        nused += 1
+        if v == goal:
+            found = v
+            break
+        g = node_g[node]
+        coll = key >> _SHIFT_C
+        for a in range(1, neighbors.shape[1]):
+            u = neighbors[v, a]
+            if u < 0 or u == start or closed_g[u] >= 0:
+                continue
+            d = dist[agent, u]
+            if d + g + 1 > bound or pool >= node_v.shape[0] or size >= heap.shape[0]:
+                continue
+            c = coll + _collisions(count, idsum, goal_time, v, u, g)
+            node_v[pool] = u
+            node_g[pool] = g + 1
+            node_parent[pool] = v
+            size = _heap_push(heap, load, size, (np.int64(min(c, (1 << 22) - 1)) << _SHIFT_C)
+                              | (np.int64(g + 1 + d) << _SHIFT_F) | (_LOW - g - 1), pool)
+            pool += 1
+    length = 0
+    if found >= 0:
+        length = closed_g[goal] + 1
+        v = goal
+        for k in range(length - 1, -1, -1):
+            out[k] = v
+            v = closed_parent[v]
+    for k in range(nused):
+        closed_g[used[k]] = -1
+    return length
+
+
+@nb.njit(cache=True, nogil=True)
+def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, flat, offsets,
+          lengths, count, idsum, goal_time, closed_parent, closed_g, used, heap, load, node_v,
+          node_g, node_parent, buf):
+    """Replan agents ``order[lo_agent:hi_agent]``; returns the change of the collision total."""
+    delta = 0
+    for k in range(lo_agent, hi_agent):
+        i = order[k]
+        lo = offsets[i]
+        if lengths[i] > 0:
+            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1)
+            delta -= _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i])
+        bound = dist[i, starts[i]] + margin
+        n = _search(neighbors, dist, i, starts[i], goals[i], bound, count, idsum, goal_time,
+                    closed_parent, closed_g, used, heap, load, node_v, node_g, node_parent, buf)
+        if n > 0:
+            for t in range(n):
+                flat[lo + t] = buf[t]
+            lengths[i] = n
+        if lengths[i] > 0:
+            delta += _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i])
+            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, 1)
+    return delta
+
+
+@nb.njit(cache=True, nogil=True)
+def _build_table(flat, offsets, lengths, num_cells, keys, vals):
+    """Open-addressing table (agent * cells + cell) -> next cell on the agent's guide path."""
+    mask = keys.shape[0] - 1
+    for i in range(lengths.shape[0]):
+        lo = offsets[i]
+        for t in range(lengths[i] - 1):
+            key = np.int64(i) * num_cells + flat[lo + t]
+            h = (key * 0x9E3779B97F4A7C15) & mask
+            while keys[h] >= 0 and keys[h] != key:
+                h = (h + 1) & mask
+            keys[h] = key
+            vals[h] = flat[lo + t + 1]
+
+
+@nb.njit(cache=True, nogil=True)
+def _apply(cells, neighbors, keys, vals, num_cells, bonus, prefs):
+    mask = keys.shape[0] - 1
+    for i in range(cells.shape[0]):
+        key = np.int64(i) * num_cells + cells[i]
+        h = (key * 0x9E3779B97F4A7C15) & mask
+        while keys[h] >= 0:
+            if keys[h] == key:
+                nxt = vals[h]
+                for a in range(1, neighbors.shape[1]):
+                    if neighbors[cells[i], a] == nxt and prefs[i, a] > -np.inf:
+                        prefs[i, a] = bonus
+                break
+            h = (h + 1) & mask
+
+
+class Scatter:
+    """Guide paths for every agent (module docstring) and the preference boost PIBT applies.
+
+    Args:
+        neighbors: the grid's neighbour table.
+        dist: ``(N, cells)`` distances to the goals.
+        starts, goals: the instance's cells.
+        margin: allowed extra length over the shortest path (lacam3: 10).
+        rng: planning-order randomness.
+        deadline: stop between chunks of agents when it expires (the paths so far are kept).
+        max_passes: at most this many passes (None: until the count stops falling).
+    """
+
+    def __init__(self, neighbors: np.ndarray, dist: np.ndarray, starts: np.ndarray,
+                 goals: np.ndarray, *, margin: int = 10, rng: np.random.Generator,
+                 deadline: Deadline | None = None, max_passes: int | None = None,
+                 chunk: int = 64) -> None:
+        n = starts.shape[0]
+        num_cells = neighbors.shape[0]
+        self.num_cells = num_cells
+        shortest = dist[np.arange(n), starts].astype(np.int64)
+        self.lengths = np.zeros(n, dtype=np.int64)
+        self.offsets = np.zeros(n + 1, dtype=np.int64)
+        np.cumsum(shortest + margin + 1, out=self.offsets[1:])
+        self.flat = np.empty(int(self.offsets[-1]), dtype=np.int32)
+        horizon = int(shortest.max(initial=0)) + margin + 2
+        count = np.zeros((num_cells, horizon), dtype=np.int32)
+        idsum = np.zeros((num_cells, horizon), dtype=np.int64)
+        goal_time = np.full(num_cells, -1, dtype=np.int64)
+        closed_parent = np.full(num_cells, -1, dtype=np.int32)
+        closed_g = np.full(num_cells, -1, dtype=np.int64)
+        used = np.empty(num_cells, dtype=np.int32)
+        cap = 4 * num_cells + 8
+        heap = np.empty(cap, dtype=np.int64)
+        load = np.empty(cap, dtype=np.int32)
+        node_v = np.empty(cap, dtype=np.int32)
+        node_g = np.empty(cap, dtype=np.int64)
+        node_parent = np.empty(cap, dtype=np.int32)
+        buf = np.empty(horizon + 1, dtype=np.int32)
+        total = 0
+        best = None
+        self.passes = 0
+        starts64 = starts.astype(np.int64)
+        goals64 = goals.astype(np.int64)
+        while True:
+            order = rng.permutation(n)
+            last = total
+            expired = False
+            for lo in range(0, n, chunk):
+                if deadline is not None and deadline.expired():
+                    expired = True
+                    break
+                total += _pass(neighbors, dist, starts64, goals64, order, lo, min(n, lo + chunk),
+                               margin, self.flat, self.offsets, self.lengths, count, idsum,
+                               goal_time, closed_parent, closed_g, used, heap, load, node_v,
+                               node_g, node_parent, buf)
+            self.passes += 1
+            if expired:
+                break
+            best = total
+            if total == 0 or (self.passes >= 2 and total >= last):
+                break
+            if max_passes is not None and self.passes >= max_passes:
+                break
+        self.collisions = int(total if best is None else best)
+        size = 1
+        while size < 2 * max(1, int(self.lengths.sum())):
+            size *= 2
+        self.keys = np.full(size, -1, dtype=np.int64)
+        self.vals = np.empty(size, dtype=np.int32)
+        _build_table(self.flat, self.offsets, self.lengths, np.int64(num_cells), self.keys,
+                     self.vals)
+
+    def apply(self, cells: np.ndarray, neighbors: np.ndarray, prefs: np.ndarray,
+              bonus: float = 1.0) -> None:
+        """Give the next guide-path cell the preference ``bonus`` (above every greedy value,
+        which are <= 0) for each agent standing on its guide path."""
+        _apply(cells, neighbors, self.keys, self.vals, np.int64(self.num_cells), bonus, prefs)
