@@ -189,6 +189,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-warmup", action="store_true",
                    help="skip the untimed warm-up of a planner policy (numba compilation or "
                         "cache loading would then count in the first step's runtime)")
+    p.add_argument("--rosbag", type=Path, default=None, metavar="FOLDER",
+                   help="also write the episode as a rosbag2 (MCAP storage) with the thesis's "
+                        "ROS 2 topics into this new folder (needs the ros2 extra)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -236,6 +239,12 @@ def cmd_run(args: argparse.Namespace) -> int:
         hooks = {"on_reset": trajectory_log.on_reset, "on_step": trajectory_log.on_step}
     scenario = Path(args.scen).stem if args.scen else "generated"
     selection = f"buckets {args.buckets}" if args.buckets else "first-n"
+    bag = None
+    if args.rosbag is not None:   # mapf_env.ros2.bag: hooks and a wrapped policy
+        from mapf_env.ros2.bag import recording
+
+        policy, hooks, bag = recording(args.rosbag, policy, hooks, labels={
+            "policy": policy.name, "map": args.map, "scenario": scenario, "selection": selection})
     try:
         with progress_bar(args.max_cycles, policy.name, enabled=not args.no_progress,
                           leave=False) as bar:
@@ -243,6 +252,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                                  selection=selection, progress=bar, **hooks)
     finally:
         env.close()
+        if bag is not None:
+            bag.close()
     print(episode_table([record]))
     out: Path = args.out
     save_records([record], out, stem="episode")
