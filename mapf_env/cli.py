@@ -85,7 +85,10 @@ def _write_charts(records: list, out: Path) -> list[Path]:
     from mapf_env.evaluation import plots
 
     written = plots.write_thesis_charts(records, out)
-    return list(written.values())
+    charts = list(written.values())
+    if any(r.task_mode == "lifelong" or any(c > 1 for c in r.goals_reached) for r in records):
+        charts += list(plots.write_lifelong_charts(records, out).values())
+    return charts
 
 
 # ---------------------------------------------------------------------------------------------

@@ -92,3 +92,16 @@ def test_pibt_runs_lifelong_warehouse_streams():
     assert rec.num_steps == 80 and rec.success and rec.task_mode == "lifelong"
     assert sum(rec.goals_reached) > 20 and rec.throughput == sum(rec.goals_reached) / 80
     assert sum(s.collisions for s in rec.steps) == 0
+
+
+def test_lifelong_charts_write_pngs(tmp_path):
+    from mapf_env.evaluation import plots
+
+    env = mapf_env.parallel_env(GridMap.from_ascii("...\n..."), None, num_agents=2,
+                                goals="random", task_mode="lifelong", max_cycles=30)
+    recs = [run_episode(env, Script([]), seed=s) for s in (0, 1)]
+    recs.append(run_episode(env, __import__("mapf_env.policies", fromlist=["x"]).make_policy(
+        "pibt"), seed=0))
+    out = plots.write_lifelong_charts(recs, tmp_path)
+    for path in out.values():
+        assert path.stat().st_size > 1000 and path.read_bytes()[:4] == b"\x89PNG"

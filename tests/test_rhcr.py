@@ -12,6 +12,7 @@ from mapf_env.planners import make_planner, validate_solution
 from mapf_env.planners.pbs import PBS
 from mapf_env.planners.rhcr import RHCR
 from mapf_env.policies import ExpertPolicy, make_policy
+from mapf_env.policies.rhcr import RHCRPolicy
 
 # two agents swap ends of a corridor with one side pocket: classic PBS has to order them for
 # the whole horizon; with a window of 1 only the first step must be free of collisions
@@ -54,8 +55,9 @@ def test_options_and_registry():
     with pytest.raises(PlannerError):
         PBS(window=0)
     policy = make_policy("rhcr:window=6:period=2")
-    assert isinstance(policy, ExpertPolicy) and policy.replan == "periodic"
+    assert isinstance(policy, RHCRPolicy) and policy.replan == "periodic" and policy.repair
     assert policy.period == 2 and policy.name == "rhcr:window=6:period=2"
+    assert not make_policy("rhcr:repair=false").repair
 
 
 class _Recorder(ExpertPolicy):
@@ -89,3 +91,29 @@ def test_env_executes_the_windowed_plans_exactly_in_lifelong_mode():
             if t0 + k - 1 < len(trail):
                 assert trail[t0 + k - 1].tolist() == plan[:, min(k, plan.shape[1] - 1)].tolist()
     assert {t0 for t0, _ in policy.plans} >= {0, 3, 6}
+
+
+class _Checked(RHCRPolicy):
+    """RHCRPolicy that validates its plan (rest of the window) at every step."""
+
+    def act(self, env, observations):
+        actions = super().act(env, observations)
+        inst = env.unwrapped.instance()
+        rest = self._plan.padded(self._step - 1)
+        paths = [row for row in rest]
+        goals = Instance.trusted(inst.grid, inst.starts, rest[:, -1])
+        left = self.period - self._since + 1
+        assert validate_solution(goals, paths, window=max(left, 1)) == []
+        return actions
+
+
+def test_repair__new_goals_planned_between_replans_without_conflicts():
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    env = mapf_env.parallel_env(grid, None, num_agents=12, goals="warehouse",
+                                task_mode="lifelong", max_cycles=80)
+    policy = _Checked(window=5, period=5)
+    rec = run_episode(env, policy, seed=5)
+    assert policy.repairs > 0 and rec.planner_failures == 0
+    assert sum(s.collisions for s in rec.steps) == 0
+    plain = run_episode(env, make_policy("rhcr:repair=false"), seed=5)
+    assert sum(s.collisions for s in plain.steps) == 0

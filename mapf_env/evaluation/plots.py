@@ -5,6 +5,7 @@ The thesis's evaluator drew two charts over the steps of a run — planner runti
 :func:`plot_soc_over_steps` are those charts for any number of episode records. The thesis named
 plotting the generated / expanded node counts as future work: :func:`plot_nodes_over_steps`.
 :func:`plot_summary` aggregates over agent counts (success rate, runtime, SOC per policy).
+Lifelong runs: :func:`plot_throughput_over_steps` and :func:`plot_goals_per_agent`.
 
 Every function takes a list of :class:`~mapf_env.evaluation.records.EpisodeRecord` and returns the
 written path when ``path`` is given, else the matplotlib ``Figure``. They read records only.
@@ -205,4 +206,69 @@ def write_thesis_charts(records: Sequence[EpisodeRecord], out_dir: str | Path,
         "runtime": plot_runtime_over_steps(records, out_dir / f"{prefix}runtime_over_steps.png"),
         "soc": plot_soc_over_steps(records, out_dir / f"{prefix}soc_over_steps.png"),
         "nodes": plot_nodes_over_steps(records, out_dir / f"{prefix}nodes_over_steps.png"),
+    }
+
+
+# ---------------------------------------------------------------------------------------------
+# lifelong charts: throughput over time, goals reached per agent
+# ---------------------------------------------------------------------------------------------
+def plot_throughput_over_steps(records: Sequence[EpisodeRecord], path: str | Path | None = None,
+                               *, window: int = 16, title: str | None = None) -> Any:
+    """Throughput over the steps, one colour per record: the cumulative throughput (goals
+    reached so far / steps so far, solid; its last value is the record's ``throughput``) and
+    the goals reached per step averaged over the last ``window`` steps (thin, same colour)."""
+    fig, axes = _figure()
+    ax = axes[0, 0]
+    drawn = 0
+    for record, label in zip(records, record_labels(records), strict=True):
+        if not record.steps:
+            continue
+        steps = np.arange(1, len(record.steps) + 1)
+        (line,) = ax.plot(steps, record.throughput_over_steps(), linewidth=1.6, label=label)
+        per_step = np.array([s.goals_reached for s in record.steps], dtype=np.float64)
+        w = max(1, min(int(window), per_step.size))
+        rolling = np.convolve(per_step, np.ones(w) / w, mode="valid")
+        ax.plot(steps[w - 1:], rolling, linewidth=0.7, alpha=0.5, color=line.get_color())
+        drawn += 1
+    ax.set_xlabel("step")
+    ax.set_ylabel("goals reached per step")
+    ax.grid(True, alpha=0.3)
+    if drawn:
+        ax.legend(fontsize="small")
+    ax.set_title(title or f"Throughput (solid: cumulative; thin: mean of the last {window} "
+                          "steps)")
+    return _finish(fig, path)
+
+
+def plot_goals_per_agent(records: Sequence[EpisodeRecord], path: str | Path | None = None, *,
+                         title: str | None = None) -> Any:
+    """Goals reached per agent, agents sorted from most to fewest, one line per record (a
+    flat line: work spread evenly; a steep one: some agents do most of it)."""
+    fig, axes = _figure()
+    ax = axes[0, 0]
+    drawn = 0
+    for record, label in zip(records, record_labels(records), strict=True):
+        if not record.goals_reached:
+            continue
+        goals = np.sort(np.asarray(record.goals_reached))[::-1]
+        ax.step(np.arange(goals.size), goals, where="mid", linewidth=1.2,
+                label=f"{label} (mean {goals.mean():.2f})")
+        drawn += 1
+    ax.set_xlabel("agents, sorted by goals reached")
+    ax.set_ylabel("goals reached")
+    ax.grid(True, alpha=0.3)
+    if drawn:
+        ax.legend(fontsize="small")
+    ax.set_title(title or "Goals reached per agent")
+    return _finish(fig, path)
+
+
+def write_lifelong_charts(records: Sequence[EpisodeRecord], out_dir: str | Path,
+                          prefix: str = "") -> dict[str, Path]:
+    """Write the throughput and goals-per-agent charts of ``records`` into ``out_dir``."""
+    out_dir = Path(out_dir)
+    return {
+        "throughput": plot_throughput_over_steps(
+            records, out_dir / f"{prefix}throughput_over_steps.png"),
+        "goals": plot_goals_per_agent(records, out_dir / f"{prefix}goals_per_agent.png"),
     }

@@ -128,7 +128,8 @@ class EpisodeRecord:
             spent in the evaluator's ``on_step`` callbacks, e.g. rendering).
         action_time_s, planner_time_s, env_step_time_s: sums over the steps.
         planner_calls, planner_failures: planner calls and calls without a plan.
-        lower_bound_soc: sum of the agents' single-agent shortest path lengths at the start.
+        lower_bound_soc: sum of the agents' single-agent shortest path lengths at the start
+            (through all their checkpoints; 0 in lifelong mode).
         agent_costs: cost per agent (possible_agents order).
         task_mode: the env's ``"one_shot"`` or ``"lifelong"``.
         goals_reached: checkpoints visited per agent (possible_agents order).

@@ -270,9 +270,12 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
 
 def _lower_bound(base: Any, first: Any, task_mode: str) -> int:
     """Sum over agents of the shortest-path lengths of their legs (start -> checkpoint 0 ->
-    checkpoint 1 ...); the first leg alone in lifelong mode, where sequences never end."""
+    checkpoint 1 ...); 0 in lifelong mode, where sequences never end (and a table per agent
+    would cost ~1 GB at 4,000 agents on a 164 x 340 map)."""
+    if task_mode == "lifelong":
+        return 0
     task_state = getattr(base, "task_state", None)
-    if task_state is None or task_mode == "lifelong":
+    if task_state is None:
         return int(first.shortest_path_lengths().sum())
     tasks = task_state()
     if tasks.cells.shape[0] == first.num_agents:

@@ -7,8 +7,9 @@
 * ``"pibt"`` (options ``swap``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
   env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
   plan every step);
-* ``"rhcr"`` (``"rhcr:window=10:period=5"``) -> :class:`ExpertPolicy` with the windowed
-  PBS of :mod:`mapf_env.planners.rhcr` and ``replan="periodic"``;
+* ``"rhcr"`` (``"rhcr:window=10:period=5"``, ``"rhcr:repair=false"``) ->
+  :class:`~mapf_env.policies.rhcr.RHCRPolicy`: the windowed PBS of
+  :mod:`mapf_env.planners.rhcr` every ``period`` steps, new goals repaired in between;
 * ``"random"`` -> :class:`RandomPolicy`;
 * a path to a saved model (``*.zip``) -> ``mapf_env.rl.SB3Policy.load(path)`` (needs the ``rl``
   extra and the RL module of this package).
@@ -93,9 +94,12 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         swap = bool({**planner_options, **options}.get("swap", True))
         return PIBTPolicy(swap=swap, seed=seed, name=str(spec) if options else None)
     if name == "rhcr" and replan == "every_step":
-        # RHCR replans every `period` steps (the planner's option), not every step
-        return ExpertPolicy(name, replan="periodic", time_limit=time_limit, seed=seed,
-                            name=str(spec), **options, **planner_options)
+        # RHCR replans every `period` steps (the planner's option), not every step, and
+        # repairs agents with new goals in between (mapf_env.policies.rhcr)
+        from mapf_env.policies.rhcr import RHCRPolicy
+
+        return RHCRPolicy(time_limit=time_limit, seed=seed, name=str(spec), **options,
+                          **planner_options)
     if name in available_planners():
         label = None
         if options:

@@ -1,0 +1,126 @@
+"""RHCRPolicy: RHCR (windowed PBS every ``period`` steps) with new goals repaired in between.
+
+RHCR (:mod:`mapf_env.planners.rhcr`) replans every ``h`` steps. In the env an agent learns its
+next goal only when it reaches the current one, so between two replanning steps a plain
+periodic expert leaves it waiting where it arrived. This policy repairs those agents at once:
+on a step without a full replan, every agent whose current goal differs from its plan's goal
+gets a new path from SIPP (:class:`~mapf_env.planners.sipp.SIPP`) that avoids the rest of all
+other agents' planned paths within the rest of the window (``window - steps since the plan``,
+at least the steps left until the next replan, since ``period <= window``); repaired agents are
+avoided by the ones after them (agent order). An agent SIPP finds no such path for keeps its
+old plan (it waits at its reached goal) and is repaired at the next step or replanned with
+everyone at the next period. The plan therefore stays conflict-free up to the next replanning
+step, and the env executes it exactly.
+
+``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` is the plain periodic
+expert (``ExpertPolicy(RHCR(), replan="periodic")``).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from mapf_env.core.instance import Instance
+from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, PathTable
+from mapf_env.planners.rhcr import RHCR
+from mapf_env.planners.sipp import SIPP
+from mapf_env.policies.base import ActInfo
+from mapf_env.policies.expert import ExpertPolicy, _check_plan_kernel, _Plan
+
+__all__ = ["RHCRPolicy"]
+
+
+class RHCRPolicy(ExpertPolicy):
+    """RHCR through the env (module docstring).
+
+    Args:
+        window, period: RHCR's ``w`` and ``h`` (:class:`~mapf_env.planners.rhcr.RHCR`).
+        repair: plan agents with new goals between replanning steps (default True).
+        time_limit, seed, name: as :class:`ExpertPolicy`.
+        **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options.
+
+    Attributes:
+        repairs: agents given a repaired path in the current episode.
+    """
+
+    def __init__(self, *, window: int = 5, period: int = 5, repair: bool = True,
+                 time_limit: float = 60.0, seed: int | None = None, name: str | None = None,
+                 **pbs_options: Any) -> None:
+        super().__init__(RHCR(window=window, period=period, **pbs_options), replan="periodic",
+                         time_limit=time_limit, seed=seed, name=name or "rhcr")
+        self.repair = bool(repair)
+        self.repairs = 0
+        self._since = 0
+
+    def reset(self, env: Any, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        self.repairs = 0
+        self._since = 0
+
+    def _needs_plan(self, instance: Instance) -> bool:
+        plan = self._plan
+        if plan is None or plan.num_agents != instance.num_agents or self._since >= self.period:
+            return True
+        return not np.array_equal(plan.cells(self._step), instance.starts)
+
+    def _call_planner(self, instance: Instance, agents: list[str], info: ActInfo) -> None:
+        super()._call_planner(instance, agents, info)
+        if info.plan_source == "new":
+            self._since = 0
+
+    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+        if not self._ready:
+            self.reset(env)
+        if self.repair and self._plan is not None:
+            instance = env.unwrapped.instance()
+            if not self._needs_plan(instance):
+                changed = np.flatnonzero(self._plan.goals != instance.goals)
+                if changed.size:
+                    self._repair(instance, changed)
+        actions = super().act(env, observations)
+        self._since += 1
+        return actions
+
+    def _repair(self, instance: Instance, changed: np.ndarray) -> None:
+        plan = self._plan
+        assert plan is not None
+        n = plan.num_agents
+        # agent i's planned cells from now on: a view into the plan's flat paths
+        first = plan.offsets + np.minimum(self._step, plan.lengths - 1)
+        ends = plan.offsets + plan.lengths
+        flat = plan.flat
+        paths = [flat[a:b] for a, b in zip(first.tolist(), ends.tolist(), strict=True)]
+        window = max(1, int(self.planner.window) - self._since)
+        grid = instance.grid
+        table = PathTable(grid.num_cells, n, capacity=2 * sum(len(p) for p in paths) + 16,
+                          window=window)
+        for i, path in enumerate(paths):
+            table.set_path(i, path)
+        role = np.full(n, ROLE_HARD, dtype=np.int8)
+        goals = plan.goals.copy()
+        # one SIPP (one workspace, one distance matrix) for all agents repaired in this step
+        sipp = SIPP(Instance.trusted(grid, instance.starts[changed], instance.goals[changed]))
+        for k, a in enumerate(changed.tolist()):
+            role[a] = ROLE_IGNORE
+            result = sipp.plan(k, table, role)
+            role[a] = ROLE_HARD
+            if result.path is None:
+                continue
+            paths[a] = result.path.astype(np.int32)
+            table.set_path(a, paths[a])
+            goals[a] = instance.goals[a]
+            self.repairs += 1
+        self._plan = _plan_of(paths, instance.starts, goals)
+        self._step = 0
+
+
+def _plan_of(paths: list[np.ndarray], starts: np.ndarray, goals: np.ndarray) -> _Plan:
+    lengths = np.fromiter(map(len, paths), dtype=np.int64, count=len(paths))
+    flat = np.concatenate(paths).astype(np.int32, copy=False)
+    offsets = np.empty(len(paths), dtype=np.int64)
+    costs = np.empty(len(paths), dtype=np.int64)
+    bad = _check_plan_kernel(flat, lengths, starts, goals, offsets, costs)
+    assert bad < 0, "a repaired plan starts at the current cells and ends at its goals"
+    return _Plan(flat, offsets, lengths, costs, goals)
