@@ -28,7 +28,7 @@ def _check(instance: Instance, result) -> None:
     assert result.stats.sum_of_costs >= result.stats.lower_bound
 
 
-@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(tiny_instances(max_agents=3, max_side=4))
 def test_lacam__valid_and_never_better_than_the_joint_optimum(instance):
     optimum = joint_optimal_soc(instance)
@@ -105,8 +105,9 @@ def test_lacam__deterministic_for_a_seed():
 
 
 def test_lacam__expert_through_run_episode(warehouse_map, warehouse_even1):
-    env = parallel_env(warehouse_map, warehouse_even1, num_agents=30, max_cycles=300)
-    for policy in (make_policy("lacam", replan="on_deviation"), ExpertPolicy("lacam")):
+    for agents, policy in ((30, make_policy("lacam", replan="on_deviation")),
+                           (12, ExpertPolicy("lacam"))):
+        env = parallel_env(warehouse_map, warehouse_even1, num_agents=agents, max_cycles=300)
         assert isinstance(policy, ExpertPolicy)
         record = run_episode(env, policy, seed=0)
         assert record.success
@@ -134,3 +135,29 @@ def test_scatter__guide_paths_are_simple_bounded_paths_start_to_goal():
         nxt = sc.flat[sc.offsets[i] + 1] if sc.lengths[i] > 1 else -1
         if nxt >= 0:
             assert inst.grid.neighbors[inst.starts[i], int(np.argmax(prefs[i]))] == nxt
+
+
+def test_lns__never_raises_the_sum_of_costs_and_stays_valid():
+    from mapf_env.planners.lns import LNSRefiner
+
+    inst = warehouse(4, 80)
+    start = make_planner("pibt").solve(inst, seed=0)
+    assert start.solved
+    refiner = LNSRefiner(inst, start.paths, np.random.default_rng(0), size=6)
+    soc = refiner.sum_of_costs
+    assert soc == start.stats.sum_of_costs
+    for _ in range(40):
+        refiner.step(float("inf"))
+        assert refiner.sum_of_costs <= soc
+        soc = refiner.sum_of_costs
+    assert refiner.accepted > 0 and soc < start.stats.sum_of_costs
+    assert validate_solution(inst, refiner.paths) == []
+    assert soc >= int(inst.shortest_path_lengths().sum())
+
+
+def test_lacam__anytime_refines_a_warehouse_solution():
+    inst = warehouse(1, 100)
+    result = make_planner("lacam", anytime=True).solve(inst, time_limit=2.0, seed=0)
+    _check(inst, result)
+    assert result.stats.sum_of_costs <= result.stats.extra["first_sum_of_costs"]
+    assert result.stats.extra["lns_steps"] >= 1

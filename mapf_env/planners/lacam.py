@@ -53,6 +53,7 @@ import numpy as np
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, strip_trailing_waits
+from mapf_env.planners.lns import LNSRefiner
 from mapf_env.planners.pibt import PIBTScratch, greedy_preferences, pibt_step
 from mapf_env.planners.scatter import Scatter
 
@@ -60,6 +61,7 @@ __all__ = ["LaCAM"]
 
 RANDOM_INSERT_INIT = 0.001  # known successor: push the start instead (lacam3 CLI default)
 RANDOM_PICK = 0.01          # after a solution: expand a random open node (lacam3 default)
+LNS_SHARE = 4.0             # anytime: seconds of LNS per second of LaCAM* search
 
 
 @nb.njit(cache=True, nogil=True)
@@ -138,6 +140,10 @@ class LaCAM:
         swap: lacam3's swap operation inside PIBT (default True).
         scatter: guide paths (SUO) that PIBT prefers (default True).
         scatter_margin: guide paths are at most this much longer than shortest (lacam3: 10).
+        pibt_num: PIBT runs per successor, the best by ``edge cost + h`` kept (lacam3: 10, in
+            threads; here sequential).
+        refine: in anytime mode, interleave LNS (:mod:`mapf_env.planners.lns`) with the
+            LaCAM* search (default True; lacam3's refiners).
         max_nodes: high-level node budget (None: unlimited).
 
     Deterministic for a given ``seed`` (tie-breaking noise, constraint order, random
@@ -147,15 +153,20 @@ class LaCAM:
     name = "lacam"
 
     def __init__(self, *, anytime: bool = False, swap: bool = True, scatter: bool = True,
-                 scatter_margin: int = 10, max_nodes: int | None = None) -> None:
+                 scatter_margin: int = 10, pibt_num: int = 1, refine: bool = True,
+                 max_nodes: int | None = None) -> None:
         if max_nodes is not None and int(max_nodes) < 1:
             raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
+        if int(pibt_num) < 1:
+            raise PlannerError(f"expected pibt_num >= 1, found {pibt_num}")
         if int(scatter_margin) < 0:
             raise PlannerError(f"expected scatter_margin >= 0, found {scatter_margin}")
         self.anytime = bool(anytime)
         self.swap = bool(swap)
         self.scatter = bool(scatter)
         self.scatter_margin = int(scatter_margin)
+        self.pibt_num = int(pibt_num)
+        self.refine = bool(refine)
         self.max_nodes = None if max_nodes is None else int(max_nodes)
 
     def __repr__(self) -> str:
@@ -177,11 +188,13 @@ class LaCAM:
             if status == "infeasible":
                 stats.extra["proof"] = "every reachable configuration was explored"
             return PlanResult(status, [], stats)  # type: ignore[arg-type]
-        paths = search.paths(goal)
-        soc = _soc(paths)
-        first = search.first_paths
-        if first is not None and _soc(first) < soc:
-            paths, soc = first, _soc(first)
+        search.consider(search.paths(goal))
+        paths = search.best_paths
+        soc = search.best_soc
+        if search.refiner is not None:
+            stats.extra["lns_steps"] = search.refiner.steps
+            stats.extra["lns_accepted"] = search.refiner.accepted
+            stats.phase_s["lns"] = search.lns_time
         stats.sum_of_costs = soc
         stats.makespan = int(max((len(p) - 1 for p in paths), default=0))
         stats.extra["sum_of_loss"] = int(search.tree.g[goal])
@@ -211,6 +224,12 @@ class _Search:
         self.open: list[int] = []  # the end of the list is the front of lacam3's deque
         self.goal = -1
         self.first_paths: list[np.ndarray] | None = None
+        self.best_paths: list[np.ndarray] = []
+        self.best_soc = -1
+        self.refiner: LNSRefiner | None = None
+        self.lns_time = 0.0
+        self.first_time = 0.0
+        self.goal_g_seen = 0
         self.scratch = PIBTScratch(self.neighbors.shape[0], self.n)
         self.prefs = np.empty((self.n, 5), dtype=np.float64)
         self.preset = np.empty(self.n, dtype=np.int32)
@@ -239,6 +258,10 @@ class _Search:
         while self.open:
             if self.deadline.expired():
                 return ("solved" if self.goal >= 0 else "timeout"), self.goal
+            if self.refiner is not None and self.lns_time <= LNS_SHARE * (
+                    self.deadline.elapsed() - self.first_time - self.lns_time):
+                self._refine()
+                continue
             if max_nodes is not None and len(tree) >= max_nodes and self.goal < 0:
                 return "node_limit", -1
             stats.hl_expanded += 1
@@ -279,9 +302,54 @@ class _Search:
     def _found(self, node: int) -> None:
         self.goal = node
         self.first_paths = self.paths(node)
-        self.stats.extra["first_solution_s"] = self.deadline.elapsed()
+        self.first_time = self.deadline.elapsed()
+        self.stats.extra["first_solution_s"] = self.first_time
         self.stats.extra["first_sum_of_costs"] = _soc(self.first_paths)
         self.stats.extra["first_sum_of_loss"] = int(self.tree.g[node])
+        self.goal_g_seen = self.tree.g[node]
+        self.consider(self.first_paths)
+        if self.planner.anytime and self.planner.refine and self.n > 0:
+            self.refiner = LNSRefiner(self.instance, self.first_paths, self.rng)
+
+    def consider(self, paths: list[np.ndarray]) -> bool:
+        """Keep ``paths`` if their SOC beats the best so far."""
+        soc = _soc(paths)
+        if self.best_soc < 0 or soc < self.best_soc:
+            self.best_paths, self.best_soc = paths, soc
+            return True
+        return False
+
+    def _refine(self) -> None:
+        """One LNS step on the best solution (anytime mode); an improvement also enters the
+        LaCAM* search as a chain of configurations (lacam3's ``apply_new_solution``), and a
+        cheaper goal path found by the search restarts LNS from it."""
+        assert self.refiner is not None
+        t0 = self.deadline.elapsed()
+        tree = self.tree
+        if tree.g[self.goal] < self.goal_g_seen:
+            self.goal_g_seen = tree.g[self.goal]
+            if self.consider(self.paths(self.goal)):
+                self.refiner.reset(self.best_paths)
+        if self.refiner.step(self.deadline.end) and self.consider(list(self.refiner.paths)):
+            self._feed(self.best_paths)
+        self.lns_time += self.deadline.elapsed() - t0
+
+    def _feed(self, paths: list[np.ndarray]) -> None:
+        horizon = max(len(p) for p in paths)
+        configs = np.empty((horizon, self.n), dtype=np.int32)
+        for i, path in enumerate(paths):
+            configs[: len(path), i] = path
+            configs[len(path):, i] = path[-1]
+        prev = self.explored[configs[0].tobytes()]
+        for t in range(1, horizon):
+            cfg = configs[t]
+            known = self.explored.get(cfg.tobytes())
+            if known is not None:
+                self._rewrite(prev, known)
+                prev = known
+            else:
+                prev = self._create(cfg.copy(), prev)
+                self.open.append(prev)
 
     def _create(self, cfg: np.ndarray, parent: int) -> int:
         tree = self.tree
@@ -314,22 +382,33 @@ class _Search:
         return who, where
 
     def _generate(self, node: int, constraint: tuple[tuple, tuple]) -> np.ndarray | None:
-        """PIBT's successor of ``node`` under the constraint (None when PIBT fails)."""
+        """PIBT's successor of ``node`` under the constraint (None when PIBT fails). With
+        ``pibt_num = k > 1``, k PIBT runs with different tie-breaking noise, keeping the
+        successor of least ``edge cost + h`` (lacam3's Monte-Carlo configuration generation)."""
         tree = self.tree
         cfg = tree.configs[node]
         who, where = constraint
         self.preset.fill(-1)
         if who:
             self.preset[list(who)] = where
-        greedy_preferences(self.neighbors, cfg, self.dist, rng=self.rng, out=self.prefs)
-        if self.scatter is not None:
-            self.scatter.apply(cfg, self.neighbors, self.prefs)
-        out = np.empty(self.n, dtype=np.int32)
-        self.stats.ll_calls += 1
-        _, ok = pibt_step(self.neighbors, cfg, self.prefs, tree.prios[node],
-                          swap=self.planner.swap, goal_dist=self.dist, preset=self.preset,
-                          scratch=self.scratch, out=out)
-        return out if ok else None
+        best, best_f = None, 0
+        for _ in range(self.planner.pibt_num):
+            greedy_preferences(self.neighbors, cfg, self.dist, rng=self.rng, out=self.prefs)
+            if self.scatter is not None:
+                self.scatter.apply(cfg, self.neighbors, self.prefs)
+            out = np.empty(self.n, dtype=np.int32)
+            self.stats.ll_calls += 1
+            _, ok = pibt_step(self.neighbors, cfg, self.prefs, tree.prios[node],
+                              swap=self.planner.swap, goal_dist=self.dist, preset=self.preset,
+                              scratch=self.scratch, out=out)
+            if not ok:
+                continue
+            if self.planner.pibt_num == 1:
+                return out
+            f = _edge_cost(cfg, out, self.goals) + _heuristic(out, self.dist)
+            if best is None or f < best_f:
+                best, best_f = out, f
+        return best
 
     def _rewrite(self, src: int, dst: int) -> None:
         """Link ``src -> dst`` and propagate lower g values (lacam3's Dijkstra by queue)."""

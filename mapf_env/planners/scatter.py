@@ -147,7 +147,7 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
             node_g[pool] = g + 1
             node_parent[pool] = v
             size = _heap_push(heap, load, size, (np.int64(min(c, (1 << 22) - 1)) << _SHIFT_C)
-                              | (np.int64(g + 1 + d) << _SHIFT_F) | (_LOW - g - 1), pool)
+                              | (np.int64(g + 1 + d) << _SHIFT_F) | (_LOW - u), pool)
             pool += 1
     length = 0
     if found >= 0:

@@ -1,0 +1,304 @@
+"""PIBT and LaCAM* on warehouse maps, side by side with the authors' C++ lacam3 in the same run.
+
+Sections (each optional):
+
+1. ``pibt``: PIBT plain and with swap on the first N rows of each scenario, ``--pibt-steps``
+   steps at most: success, SOC / lower bound (lower bound = sum of BFS distances), and the
+   median time of one step (greedy preferences + kernel) at the largest N.
+2. ``first``: LaCAM's first solution (``anytime=False``) and lacam3 ``--no-star`` on the same
+   instances, alternating. Our time includes the BFS distance tables (computed fresh, as lacam3's
+   times include its own); lacam3's time is its reported ``comp_time``.
+3. ``anytime``: LaCAM* ``anytime=True`` and lacam3 (default, anytime with refiners) for
+   ``--time-limit`` seconds on ``--anytime-scen`` at ``--anytime-agents``: SOC at the end.
+4. ``generated``: ``scenarios.generate`` instances (random kind) on generated warehouse maps,
+   ``spec:agents`` pairs; lacam3 reads them from files written to a temporary folder.
+
+Every solution of ours is checked with ``validate_solution``. CPU seconds are printed next to
+wall seconds because the machine may be shared (lacam3 runs 10 PIBT threads and 4 refiners;
+its CPU time can exceed its wall time).
+
+Example (the docs/planners.md table)::
+
+    nice python benchmarks/lacam.py --lacam3 /work/ext/lacam3/build/main --time-limit 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(REPO))
+
+from mapf_env.core.distance import bfs_fill_many  # noqa: E402
+from mapf_env.core.instance import Instance  # noqa: E402
+from mapf_env.maps import load_map, load_scenario, warehouse  # noqa: E402
+from mapf_env.maps.movingai import write_map, write_scenario  # noqa: E402
+from mapf_env.planners import make_planner, validate_solution  # noqa: E402
+from mapf_env.planners.pibt import (  # noqa: E402
+    PIBTScratch,
+    greedy_preferences,
+    init_priorities,
+    pibt_step,
+    update_priorities,
+)
+from mapf_env.scenarios import generate  # noqa: E402
+
+MAP = "warehouse-10-20-10-2-1"
+# issue 12: lacam3 on this machine kind, first N rows of even-1..5, median over the files
+LACAM3_FIRST_S = {100: 0.525, 200: 0.447, 300: 0.834, 400: 1.3, 450: 1.25}
+LACAM3_SOC_EVEN1 = {100: (9850, 9847), 300: (32745, 31323), 400: (46443, 43855)}
+
+
+def parse_args(argv: list[str] | None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--data", default=os.environ.get("MAPF_ENV_DATA",
+                                                    str(REPO / ".." / "shared" / "movingai")))
+    p.add_argument("--lacam3", default=None, help="path of the lacam3 'main' binary (optional)")
+    p.add_argument("--sections", default="pibt,first,anytime,generated")
+    p.add_argument("--agents", default="100,200,300,400,450")
+    p.add_argument("--scen", default="1,2,3,4,5", help="even-K scenario numbers")
+    p.add_argument("--time-limit", type=float, default=10.0)
+    p.add_argument("--pibt-steps", type=int, default=1000)
+    p.add_argument("--anytime-scen", type=int, default=1)
+    p.add_argument("--anytime-agents", default="100,300,400")
+    p.add_argument("--generated", default="10-20-10-2-1:1000,10-20-10-2-1:2000,20-40-10-2-2:4000")
+    p.add_argument("--seed", type=int, default=0)
+    args = p.parse_args(argv)
+    args.agents = [int(a) for a in args.agents.split(",") if a]
+    args.scen = [int(k) for k in args.scen.split(",") if k]
+    args.anytime_agents = [int(a) for a in args.anytime_agents.split(",") if a]
+    args.sections = set(args.sections.split(","))
+    return args
+
+
+def children_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
+def run_lacam3(binary: str, map_path: Path, scen_path: Path, n: int, limit: float, seed: int,
+               star: bool) -> dict:
+    """One lacam3 run; its result file's ``key=value`` lines plus wall and CPU seconds."""
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "result.txt"
+        cmd = [binary, "-m", str(map_path), "-i", str(scen_path), "-N", str(n), "-t",
+               str(limit), "-s", str(seed), "-o", str(out)] + ([] if star else ["--no-star"])
+        cpu0, t0 = children_cpu(), time.perf_counter()
+        subprocess.run(cmd, check=False, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                       timeout=limit * 3 + 30)
+        wall, cpu = time.perf_counter() - t0, children_cpu() - cpu0
+        result = {"wall": wall, "cpu": cpu}
+        if out.exists():
+            for line in out.read_text().splitlines():
+                key, sep, value = line.partition("=")
+                if sep and key in ("solved", "soc", "soc_lb", "comp_time", "sum_of_loss",
+                                   "comp_time_initial_solution", "cost_initial_solution"):
+                    result[key] = int(value)
+    return result
+
+
+def distance_tables_s(instance: Instance) -> float:
+    """Seconds to compute the instance's BFS tables from scratch (lacam3's times include them)."""
+    out = np.empty((instance.num_agents, instance.grid.num_cells), dtype=np.int32)
+    t0 = time.perf_counter()
+    bfs_fill_many(instance.grid.neighbors, instance.goals, out)
+    return time.perf_counter() - t0
+
+
+def solve(planner, instance: Instance, limit: float, seed: int) -> dict:
+    cpu0, t0 = time.process_time(), time.perf_counter()
+    result = planner.solve(instance, time_limit=limit, seed=seed)
+    wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
+    errors = validate_solution(instance, result.paths) if result.solved else []
+    if errors:
+        raise SystemExit(f"INVALID solution: {errors[0]}")
+    return {"status": result.status, "wall": wall, "cpu": cpu,
+            "soc": result.stats.sum_of_costs, "lb": result.stats.lower_bound,
+            "first_s": result.stats.extra.get("first_solution_s", wall),
+            "first_soc": result.stats.extra.get("first_sum_of_costs", -1)}
+
+
+def med(values: list[float]) -> str:
+    return f"{statistics.median(values):.3f}" if values else "-"
+
+
+def section_pibt(args, grid, scens) -> None:
+    print("\n## PIBT (first N rows, at most", args.pibt_steps, "steps)")
+    print("| N | plain solved | plain SOC/LB | swap solved | swap SOC/LB | swap median s |")
+    print("|---|---|---|---|---|---|")
+    for n in args.agents:
+        row = {}
+        for swap in (False, True):
+            planner = make_planner("pibt", swap=swap, max_steps=args.pibt_steps)
+            solved, ratios, times, files = 0, [], [], 0
+            for scen in scens:
+                if scen.num_agents < n:
+                    continue
+                files += 1
+                inst = scen.instance(grid, num_agents=n)
+                r = solve(planner, inst, 60.0, args.seed)
+                if r["status"] == "solved":
+                    solved += 1
+                    ratios.append(r["soc"] / r["lb"])
+                    times.append(r["wall"])
+            ratio = f"{statistics.mean(ratios):.3f}" if ratios else "-"
+            row[swap] = (f"{solved}/{files}", ratio, med(times))
+        print(f"| {n} | {row[False][0]} | {row[False][1]} | {row[True][0]} | {row[True][1]} "
+              f"| {row[True][2]} |", flush=True)
+    n = max(args.agents)
+    scen = next(s for s in scens if s.num_agents >= n)
+    inst = scen.instance(grid, num_agents=n)
+    for swap in (False, True):
+        print(f"PIBT one step at N = {n} (swap={swap}): median "
+              f"{step_time(inst, swap, args.seed) * 1e3:.3f} ms (greedy preferences + kernel, "
+              f"over a {args.pibt_steps}-step run on {inst.name or 'even-1'})", flush=True)
+
+
+def step_time(inst: Instance, swap: bool, seed: int) -> float:
+    grid, dist, n = inst.grid, inst.heuristics(), inst.num_agents
+    rng = np.random.default_rng(seed)
+    cells = inst.starts.copy()
+    prios = init_priorities(dist[np.arange(n), cells], grid.num_cells)
+    scratch, prefs = PIBTScratch(grid.num_cells, n), np.empty((n, 5))
+    out = np.empty(n, dtype=np.int32)
+    times = []
+    for _ in range(300):
+        at_goal = cells == inst.goals
+        if at_goal.all():
+            break
+        t0 = time.perf_counter()
+        update_priorities(prios, at_goal)
+        greedy_preferences(grid.neighbors, cells, dist, rng=rng, out=prefs)
+        pibt_step(grid.neighbors, cells, prefs, prios, swap=swap, goal_dist=dist,
+                  scratch=scratch, out=out)
+        times.append(time.perf_counter() - t0)
+        cells = out.copy()
+    return float(np.median(times))
+
+
+def section_first(args, grid, scens, map_path, scen_paths) -> None:
+    print(f"\n## LaCAM first solution vs lacam3 --no-star (limit {args.time_limit:g} s)")
+    print("| N | files | ours solved | ours median s (wall / CPU) | lacam3 solved "
+          "| lacam3 median s (comp_time / CPU) | lacam3 in issue | ours SOC even-1 "
+          "| lacam3 SOC even-1 |")
+    print("|---|---|---|---|---|---|---|---|---|")
+    planner = make_planner("lacam", anytime=False)
+    for n in args.agents:
+        ours_t, ours_c, cpp_t, cpp_c, ours_ok, cpp_ok, files = [], [], [], [], 0, 0, 0
+        soc1 = cpp1 = "-"
+        for scen, path in zip(scens, scen_paths, strict=True):
+            if scen.num_agents < n:
+                continue
+            files += 1
+            inst = scen.instance(grid, num_agents=n)
+            tables = distance_tables_s(inst)
+            r = solve(planner, inst, args.time_limit, args.seed)
+            if r["status"] == "solved":
+                ours_ok += 1
+                ours_t.append(r["wall"] + tables)
+                ours_c.append(r["cpu"] + tables)
+                if path.stem.endswith("even-1"):
+                    soc1 = str(r["soc"])
+            if args.lacam3:
+                c = run_lacam3(args.lacam3, map_path, path, n, args.time_limit, args.seed, False)
+                if c.get("solved"):
+                    cpp_ok += 1
+                    cpp_t.append(c["comp_time"] / 1000.0)
+                    cpp_c.append(c["cpu"])
+                    if path.stem.endswith("even-1"):
+                        cpp1 = str(c["soc"])
+        print(f"| {n} | {files} | {ours_ok}/{files} | {med(ours_t)} / {med(ours_c)} | "
+              f"{cpp_ok}/{files if args.lacam3 else 0} | {med(cpp_t)} / {med(cpp_c)} | "
+              f"{LACAM3_FIRST_S.get(n, '-')} | {soc1} | {cpp1} |", flush=True)
+
+
+def section_anytime(args, grid, scens, map_path, scen_paths) -> None:
+    k = args.anytime_scen
+    print(f"\n## Anytime, even-{k}, {args.time_limit:g} s: SOC first -> final")
+    print("| N | ours first | ours final | lacam3 final (this run) | lacam3 issue first / 10 s |")
+    print("|---|---|---|---|---|")
+    scen, path = scens[k - 1], scen_paths[k - 1]
+    planner = make_planner("lacam", anytime=True)
+    for n in args.anytime_agents:
+        inst = scen.instance(grid, num_agents=n)
+        r = solve(planner, inst, args.time_limit, args.seed)
+        cpp = "-"
+        if args.lacam3:
+            c = run_lacam3(args.lacam3, map_path, path, n, args.time_limit, args.seed, True)
+            cpp = str(c.get("soc", "-"))
+        ref = LACAM3_SOC_EVEN1.get(n, ("-", "-")) if k == 1 else ("-", "-")
+        print(f"| {n} | {r['first_soc']} | {r['soc']} | {cpp} | {ref[0]} / {ref[1]} |",
+              flush=True)
+
+
+def section_generated(args) -> None:
+    print(f"\n## Generated instances (scenarios.generate, kind random, seed {args.seed})")
+    print("| map | N | ours status | ours s (wall, incl. tables) | ours SOC/LB "
+          "| lacam3 s (comp_time) | lacam3 SOC/LB |")
+    print("|---|---|---|---|---|---|---|")
+    planner = make_planner("lacam", anytime=False)
+    for item in args.generated.split(","):
+        spec, n = item.split(":")
+        grid = warehouse(spec)
+        scen = generate(grid, int(n), kind="random", seed=args.seed)
+        inst = scen.instance(grid)
+        tables = distance_tables_s(inst)
+        r = solve(planner, inst, args.time_limit, args.seed)
+        ours = (f"{r['wall'] + tables:.2f}", f"{r['soc'] / r['lb']:.3f}"
+                if r["status"] == "solved" else "-")
+        cpp = ("-", "-")
+        if args.lacam3:
+            with tempfile.TemporaryDirectory() as tmp:
+                map_path = write_map(grid, Path(tmp) / f"{grid.name}.map")
+                scen_path = write_scenario(scen, Path(tmp) / "gen.scen")
+                c = run_lacam3(args.lacam3, map_path, scen_path, int(n), args.time_limit,
+                               args.seed, False)
+            if c.get("solved"):
+                cpp = (f"{c['comp_time'] / 1000:.2f}", f"{c['soc'] / c['soc_lb']:.3f}")
+        print(f"| warehouse-{spec} | {n} | {r['status']} | {ours[0]} | {ours[1]} | {cpp[0]} "
+              f"| {cpp[1]} |", flush=True)
+
+
+def warm_up() -> None:
+    grid = warehouse("10-20-10-2-1")
+    inst = generate(grid, 30, kind="random", seed=1).instance(grid)
+    for name, opts in (("pibt", {}), ("lacam", {}), ("lacam", {"anytime": True})):
+        make_planner(name, **opts).solve(inst, time_limit=2.0, seed=0)
+    step_time(inst, True, 0)
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = parse_args(argv)
+    data = Path(args.data)
+    map_path = data / "maps" / f"{MAP}.map"
+    scen_paths = [data / "scen-even" / f"{MAP}-even-{k}.scen" for k in args.scen]
+    grid = load_map(map_path)
+    scens = [load_scenario(p) for p in scen_paths]
+    t0 = time.perf_counter()
+    warm_up()
+    print(f"warm-up (numba compile / cache load) {time.perf_counter() - t0:.1f} s, not timed; "
+          f"load average at start {os.getloadavg()}")
+    if "pibt" in args.sections:
+        section_pibt(args, grid, scens)
+    if "first" in args.sections:
+        section_first(args, grid, scens, map_path, scen_paths)
+    if "anytime" in args.sections:
+        section_anytime(args, grid, scens, map_path, scen_paths)
+    if "generated" in args.sections:
+        section_generated(args)
+    print(f"\nload average at the end {os.getloadavg()}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
