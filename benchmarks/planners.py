@@ -18,6 +18,8 @@ Examples::
     python benchmarks/planners.py --planner pbs --planner pp --opt pp:order=shortest_first \\
         --scen even-1..5 --selection both --csv results.csv
     python benchmarks/planners.py --planner cbs --agents 10,30 --time-limit 60
+    python benchmarks/planners.py --planner pibt:swap=false --planner pibt --planner lacam \
+        --agents 100,200,300,400,450 --time-limit 10
 
 Data: ``--data``, else ``$MAPF_ENV_DATA``, else ``../shared/movingai`` next to the repository.
 """
@@ -46,12 +48,16 @@ from mapf_env.core.scenario import Scenario  # noqa: E402
 from mapf_env.maps import load_map, load_scenario  # noqa: E402
 from mapf_env.planners import available_planners, make_planner, validate_solution  # noqa: E402
 from mapf_env.planners.validate import sum_of_costs  # noqa: E402
+from mapf_env.policies.factory import parse_planner_spec  # noqa: E402
 
 # Measured with the authors' C++ code on the reference machine kind (2 cores), standard selection,
 # warehouse-10-20-10-2-1 even-1..5, 60 s limit (issue 3).
 CPP_PBS_MEDIAN_S = {10: 0.0014, 30: 0.0079, 50: 0.021, 100: 0.13}
 CPP_CBSH2_MEDIAN_S = {10: 0.001, 30: 0.013, 50: 0.057, 100: 0.75}
-CPP_REFERENCE = {"pbs": ("C++ PBS", CPP_PBS_MEDIAN_S), "cbs": ("C++ CBSH2-RTC", CPP_CBSH2_MEDIAN_S)}
+# lacam3 first solution, first N rows of even-1..5 (issue 12; benchmarks/lacam.py runs it live)
+CPP_LACAM3_FIRST_S = {100: 0.525, 200: 0.447, 300: 0.834, 400: 1.3, 450: 1.25}
+CPP_REFERENCE = {"pbs": ("C++ PBS", CPP_PBS_MEDIAN_S), "cbs": ("C++ CBSH2-RTC", CPP_CBSH2_MEDIAN_S),
+                 "lacam": ("C++ lacam3", CPP_LACAM3_FIRST_S)}
 # Optimal SOC (CBSH2-RTC), standard selection: (scenario tag, N) -> SOC.
 OPTIMAL_SOC = {("even-1", 10): 869, ("even-1", 30): 2658, ("even-1", 50): 4822,
                ("even-1", 100): 9782, ("even-2", 50): 4912, ("even-3", 50): 4146,
@@ -115,7 +121,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     args.planner = args.planner or ["pbs"]
-    unknown = [p for p in args.planner if p.lower() not in available_planners()]
+    # a planner may carry options, "pibt:swap=false", to run one planner in several variants
+    unknown = [p for p in args.planner if p.split(":")[0].lower() not in available_planners()]
     if unknown:
         parser.error(f"unknown planner(s) {unknown}; available: {available_planners()}")
     try:
@@ -282,7 +289,8 @@ def print_rows(rows: list[Row]) -> None:
 def print_summary(rows: list[Row], map_name: str) -> None:
     print()
     print("summary: median runtime over scenarios; 'C++ ref' = median of the authors' C++ code "
-          "(PBS for pbs, CBSH2-RTC for cbs) on even-1..5, standard selection (issue 3); "
+          "(PBS for pbs, CBSH2-RTC for cbs: issue 3; lacam3 first solution for lacam: issue 12) "
+          "on even-1..5, standard selection; "
           "ratio = median / C++ ref")
     header = (f"{'planner':<8} {'selection':<9} {'N':>4} {'solved':>7} {'median_s':>9} "
               f"{'max_s':>8} {'mean SOC':>9} {'C++ ref':>8} {'ratio':>6}")
@@ -324,7 +332,10 @@ def main(argv: list[str] | None = None) -> int:
     scenarios = [(tag, load_scenario(path))
                  for tag, path in scenario_files(folder, args.map, args.scen)]
     selections = ["first-n", "buckets"] if args.selection == "both" else [args.selection]
-    planners = {name: make_planner(name, **args.options[name]) for name in args.planner}
+    planners = {}
+    for name in args.planner:
+        base, spec_options = parse_planner_spec(name)
+        planners[name] = make_planner(base, **spec_options, **args.options[name])
 
     print("warming up numba kernels on a tiny instance ... ", end="", flush=True)
     print(f"done in {warm_up(planners):.1f} s (not included in any runtime)")
