@@ -107,10 +107,10 @@ def main(argv: list[str] | None = None) -> int:
     if args.cpu is not None:
         os.sched_setaffinity(0, {args.cpu})
 
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
 
     t0 = time.perf_counter()
-    warm_up([args.planner])
+    warm_up([args.planner], "warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1")
     for scen in args.scen[:1]:   # one untimed episode: the first 100-robot calls are slower
         run_one(scen, args.agents, args.planner, args.variants[0], args.time_limit)
     results: dict[tuple[str, str], list[dict[str, float]]] = {}

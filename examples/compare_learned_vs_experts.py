@@ -26,7 +26,7 @@ import torch
 import mapf_env
 from mapf_env.evaluation import evaluate, run_episode, save_records
 from mapf_env.evaluation.report import format_table
-from mapf_env.evaluation.thesis import warm_up
+from mapf_env.evaluation.warmup import warm_up
 from mapf_env.policies import ExpertPolicy
 from mapf_env.rl import SB3Policy
 

@@ -15,7 +15,8 @@ import argparse
 from pathlib import Path
 
 from mapf_env.evaluation import evaluate, plots, save_records
-from mapf_env.evaluation.thesis import THESIS_MAP, THESIS_SCENARIOS, thesis_table, warm_up
+from mapf_env.evaluation.thesis import THESIS_MAP, THESIS_SCENARIOS, thesis_table
+from mapf_env.evaluation.warmup import warm_up
 from mapf_env.policies import ExpertPolicy
 
 

@@ -20,10 +20,10 @@ import numpy as np
 import torch
 
 from mapf_env.maps.resolve import resolve_map
+from mapf_env.maps.scenarios import generate
 from mapf_env.planners import PBS
 from mapf_env.rl import SB3Policy, TrainConfig, evaluate_instances
 from mapf_env.rl.train import train
-from mapf_env.scenarios import generate
 
 
 def main(argv: list[str] | None = None) -> None:

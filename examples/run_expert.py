@@ -18,7 +18,7 @@ import mapf_env
 from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation import plots, run_episode, save_records, thesis_buckets
 from mapf_env.evaluation.report import episode_table
-from mapf_env.evaluation.thesis import warm_up
+from mapf_env.evaluation.warmup import warm_up
 from mapf_env.policies import ExpertPolicy
 
 
@@ -30,7 +30,7 @@ def setup(num_agents: int):
         return "warehouse-10-20-10-2-1", scen, {"buckets": thesis_buckets(num_agents)}
     except MapfEnvError:
         from mapf_env.maps.generators import warehouse
-        from mapf_env.scenarios import generate
+        from mapf_env.maps.scenarios import generate
 
         grid = warehouse("10-20-10-2-1")
         return grid, generate(grid, num_agents, kind="even", seed=0), {}

@@ -6,7 +6,9 @@
 
 from __future__ import annotations
 
-from typing import Any
+import os
+from collections.abc import Iterable, Mapping
+from typing import TYPE_CHECKING
 
 from mapf_env.core import GridMap, Instance, Scenario, parse_buckets
 from mapf_env.errors import (
@@ -21,21 +23,53 @@ from mapf_env.errors import (
 from mapf_env.maps import load_map, load_scenario
 from mapf_env.types import Action
 
+if TYPE_CHECKING:
+    from pettingzoo import AECEnv
+
+    from mapf_env.envs.parallel import MAPFParallelEnv
+    from mapf_env.envs.rewards import RewardSpec
+
 __version__ = "0.1.0"
 
 
-def parallel_env(*args: Any, **kwargs: Any):
+# The factories import the env (pettingzoo, gymnasium) on first call, so that ``import mapf_env``
+# stays cheap; their signatures repeat MAPFParallelEnv's (tests/test_env_api.py checks that).
+def parallel_env(map: GridMap | str | os.PathLike,
+                 scen: Scenario | str | os.PathLike | None = None, *,
+                 num_agents: int | None = None, buckets: Iterable[int] | str | None = None,
+                 max_cycles: int = 256, obs_radius: int = 5, on_goal: str = "stay",
+                 render_mode: str | None = None,
+                 reward: RewardSpec | Mapping[str, float] | None = None,
+                 action_mask_in_obs: bool = False, sample_agents: bool = False,
+                 scenario_kind: str = "random", tile_size: int = 8,
+                 observations: bool = True) -> MAPFParallelEnv:
     """The PettingZoo ``ParallelEnv``; see :class:`mapf_env.envs.MAPFParallelEnv` for arguments."""
-    from mapf_env.envs import parallel_env as _factory
+    from mapf_env.envs.parallel import MAPFParallelEnv
 
-    return _factory(*args, **kwargs)
+    return MAPFParallelEnv(
+        map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
+        obs_radius=obs_radius, on_goal=on_goal, render_mode=render_mode, reward=reward,
+        action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
+        scenario_kind=scenario_kind, tile_size=tile_size, observations=observations)
 
 
-def env(*args: Any, **kwargs: Any):
-    """The AEC env (PettingZoo's standard wrappers around the parallel env)."""
-    from mapf_env.envs import env as _factory
+def env(map: GridMap | str | os.PathLike,
+        scen: Scenario | str | os.PathLike | None = None, *,
+        num_agents: int | None = None, buckets: Iterable[int] | str | None = None,
+        max_cycles: int = 256, obs_radius: int = 5, on_goal: str = "stay",
+        render_mode: str | None = None,
+        reward: RewardSpec | Mapping[str, float] | None = None,
+        action_mask_in_obs: bool = False, sample_agents: bool = False,
+        scenario_kind: str = "random", tile_size: int = 8,
+        observations: bool = True) -> AECEnv:
+    """The AEC env (PettingZoo's standard wrappers around the parallel env; same arguments)."""
+    from mapf_env.envs.aec import env as _aec
 
-    return _factory(*args, **kwargs)
+    return _aec(
+        map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
+        obs_radius=obs_radius, on_goal=on_goal, render_mode=render_mode, reward=reward,
+        action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
+        scenario_kind=scenario_kind, tile_size=tile_size, observations=observations)
 
 
 __all__ = [

@@ -24,7 +24,10 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mapf_env.datasets import add_subparser as add_datasets_subparser
 from mapf_env.errors import MapfEnvError
+from mapf_env.rl import loading as rl_loading  # torch-free: torch loads when a model does
+from mapf_env.rl.cli import add_train_subparser  # torch loads when the command runs
 
 PROG = "mapf-env"
 
@@ -114,11 +117,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
     from mapf_env.maps import write_map, write_scenario
     from mapf_env.maps.generators import warehouse
+    from mapf_env.maps.scenarios import generate
     from mapf_env.policies import make_policy
-    from mapf_env.scenarios import generate
 
     grid = warehouse(args.warehouse)
     scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
@@ -212,7 +215,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
     from mapf_env.policies import ExpertPolicy, make_policy
 
     save_animation = _animation_writer(args.render) if args.render else None
@@ -346,18 +349,8 @@ def build_parser() -> argparse.ArgumentParser:
     _configure_bench_thesis(thesis)
     thesis.set_defaults(func=cmd_bench_thesis)
 
-    try:
-        from mapf_env.datasets import add_subparser
-    except ImportError:  # pragma: no cover - datasets module missing in a partial install
-        pass
-    else:
-        add_subparser(sub)
-    try:
-        from mapf_env.rl.cli import add_train_subparser
-    except ImportError:  # pragma: no cover - the rl extra (torch, stable-baselines3) is missing
-        pass
-    else:
-        add_train_subparser(sub)
+    add_datasets_subparser(sub)
+    add_train_subparser(sub)
     from mapf_env.gui.app import add_subparser as add_gui_subparser  # PySide6 loads on use
 
     add_gui_subparser(sub)
@@ -378,6 +371,7 @@ def _missing_dependency(exc: ImportError) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mapf-env``; returns the exit code."""
+    rl_loading.register()  # --policy model.zip
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -181,7 +181,7 @@ def test_index_constraints__earliest_finish_and_horizon():
 
 
 def test_component_labels__removed_cells_split_the_map():
-    from mapf_env.planners.astar import component_labels
+    from mapf_env.core.distance import component_labels
 
     grid = GridMap.from_ascii("""
         .....

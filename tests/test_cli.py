@@ -121,6 +121,7 @@ def test_cli__model_policy_without_rl_module_is_a_clear_error(monkeypatch, tmp_p
             "--policy", str(model), "--out", str(tmp_path / "o"), "--no-progress"]
     with monkeypatch.context() as patch:
         patch.setitem(sys.modules, "mapf_env.rl", None)   # as in an install without the rl extra
+        patch.setitem(sys.modules, "mapf_env.rl.policy", None)
         code = main(args)
     assert code == 2 and "rl extra" in capsys.readouterr().err
     if importlib.util.find_spec("torch") is not None:   # with it, an empty zip is still no model
@@ -186,33 +187,16 @@ def test_cli__render_mp4_without_ffmpeg_fails_before_the_episode(monkeypatch, tm
 
 
 def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
-    from mapf_env.evaluation import thesis
+    from mapf_env.evaluation import warmup
 
     calls = []
-    monkeypatch.setattr(thesis, "warm_up", lambda *args, **kw: calls.append(args))
+    monkeypatch.setattr(warmup, "warm_up", lambda *args, **kw: calls.append(args))
     base = ["run", "--map", "empty-8-8", "--agents", "2", "--max-cycles", "20", "--no-progress"]
     assert main([*base, "--policy", "cbs:heuristic=wdg", "--out", str(tmp_path / "a")]) == 0
     assert calls == [(["cbs:heuristic=wdg"], "empty-8-8", None)]
     assert main([*base, "--policy", "pbs", "--no-warmup", "--out", str(tmp_path / "b")]) == 0
     assert main([*base, "--policy", "random", "--out", str(tmp_path / "c")]) == 0
     assert len(calls) == 1
-
-
-def test_cli__warm_up_on_a_map_smaller_than_its_default_sizes(monkeypatch):
-    import mapf_env
-    from mapf_env.core.grid import GridMap
-    from mapf_env.evaluation.thesis import warm_up
-
-    sizes, make = [], mapf_env.parallel_env
-
-    def recording(*args, **kwargs):
-        env = make(*args, **kwargs)
-        sizes.append(len(env.possible_agents))
-        return env
-
-    monkeypatch.setattr(mapf_env, "parallel_env", recording)
-    warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 30 agents do not fit
-    assert sizes == [5, 1]
 
 
 def test_cli__bench_thesis_small(tmp_path, capsys):

@@ -16,7 +16,7 @@ from conftest import DATA, data_file
 from mapf_env import datasets
 from mapf_env.errors import DatasetError
 from mapf_env.maps import format_scenario, load_map, load_scenario
-from mapf_env.scenarios import generate
+from mapf_env.maps.scenarios import generate
 
 WAREHOUSE = "warehouse-10-20-10-2-1"
 SMALL = "empty-8-8"

@@ -261,7 +261,7 @@ def test_generated__seed_fixes_the_instance():
 
 
 def test_generated__instance_is_that_of_the_generated_scenario():
-    from mapf_env.scenarios import generate, generate_instance
+    from mapf_env.maps.scenarios import generate, generate_instance
 
     grid = GridMap.from_ascii("\n".join(["....@...", "..@.....", "........", ".....@.."]))
     for make_seed in (lambda: 3, lambda: np.random.default_rng(4)):

@@ -26,7 +26,7 @@ from mapf_env.maps import (
     write_scenario,
 )
 from mapf_env.maps.resolve import resolve_map
-from mapf_env.scenarios import generate, largest_component_cells
+from mapf_env.maps.scenarios import generate, largest_component_cells
 
 WAREHOUSES = ["10-20-10-2-1", "10-20-10-2-2", "20-40-10-2-1", "20-40-10-2-2"]
 

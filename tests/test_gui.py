@@ -476,16 +476,3 @@ def test_mapf_env_gui_subcommand(qapp, files):
     assert seen["policies"] == ["CBS"]
 
 
-def test_worker_warms_up_built_in_planners_once_per_process(monkeypatch):
-    """The first run's step 0 must not carry numba's compilation / cache loading."""
-    from mapf_env.gui import worker
-    from mapf_env.policies import ExpertPolicy, RandomPolicy
-
-    monkeypatch.setattr(worker, "_WARMED", set())
-    policy = ExpertPolicy("pbs")
-    assert worker.warm_up(policy) and policy.calls > 0   # it ran a whole tiny episode
-    assert not worker.warm_up(ExpertPolicy("pbs"))       # once per planner class
-    assert worker.warm_up(ExpertPolicy("cbs"))
-    slow = ExpertPolicy(SlowPlanner(), time_limit=5.0)   # not ours: left alone
-    assert not worker.warm_up(slow) and slow.planner.calls == 0
-    assert not worker.warm_up(RandomPolicy())

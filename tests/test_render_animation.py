@@ -309,8 +309,8 @@ def test_default_tile_size_fits_the_longest_side(grid):
 def test_record_episode_logs_positions_and_plans(tmp_path):
     mapf_env = pytest.importorskip("mapf_env")
     from mapf_env.core.scenario import Scenario
+    from mapf_env.evaluation import record_episode
     from mapf_env.policies import ExpertPolicy
-    from mapf_env.render.trajectory import record_episode
 
     grid = GridMap.from_ascii(MAP, "tiny")
     scen = Scenario(buckets=[0, 0], starts=[[0, 0], [2, 4]], goals=[[2, 4], [0, 0]],

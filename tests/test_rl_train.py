@@ -10,10 +10,10 @@ pytest.importorskip("stable_baselines3")
 
 from mapf_env.core.instance import Instance  # noqa: E402
 from mapf_env.maps.generators import empty  # noqa: E402
+from mapf_env.maps.scenarios import generate  # noqa: E402
 from mapf_env.rl import SB3Policy, TrainConfig, evaluate_instances  # noqa: E402
 from mapf_env.rl.cli import ALGOS as CLI_ALGOS  # noqa: E402
 from mapf_env.rl.train import ALGOS, train  # noqa: E402
-from mapf_env.scenarios import generate  # noqa: E402
 
 GRID = empty(5, 5)
 CYCLES = 24

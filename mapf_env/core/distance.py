@@ -48,8 +48,30 @@ def bfs_fill_many(neighbors: np.ndarray, sources: np.ndarray, out: np.ndarray) -
         bfs_fill(neighbors, sources[k], out[k])
 
 
-def bfs_distances(neighbors: np.ndarray, source: int) -> np.ndarray:
-    """A fresh int32 distance table from ``source``."""
-    out = np.empty(neighbors.shape[0], dtype=np.int32)
-    bfs_fill(neighbors, np.int64(source), out)
-    return out
+@nb.njit(cache=True, nogil=True)
+def component_labels(neighbors: np.ndarray, removed: np.ndarray) -> np.ndarray:
+    """Connected-component label of every cell of the map without the ``removed`` cells
+    (bool mask), numbered from 0 in order of each component's lowest cell; -1 for blocked and
+    removed cells. The package's one labeller (:meth:`GridMap.components`, the low level's
+    "cut off for ever" test)."""
+    num_cells = neighbors.shape[0]
+    labels = np.full(num_cells, -1, dtype=np.int32)
+    queue = np.empty(num_cells, dtype=np.int64)
+    label = 0
+    for seed in range(num_cells):
+        if labels[seed] >= 0 or removed[seed] or neighbors[seed, 0] < 0:
+            continue
+        labels[seed] = label
+        head, tail = 0, 1
+        queue[0] = seed
+        while head < tail:
+            u = queue[head]
+            head += 1
+            for a in range(1, neighbors.shape[1]):
+                v = neighbors[u, a]
+                if v >= 0 and labels[v] < 0 and not removed[v]:
+                    labels[v] = label
+                    queue[tail] = v
+                    tail += 1
+        label += 1
+    return labels

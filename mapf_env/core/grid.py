@@ -17,7 +17,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from mapf_env.core.distance import bfs_fill, bfs_fill_many
+from mapf_env.core.distance import bfs_fill, bfs_fill_many, component_labels
 from mapf_env.errors import MapFormatError
 from mapf_env.types import MOVES, NUM_ACTIONS
 
@@ -241,17 +241,9 @@ class GridMap:
         return table
 
     def components(self) -> np.ndarray:
-        """Connected-component label per flat cell (-1 for blocked cells), labels from 0."""
-        labels = np.full(self.num_cells, -1, dtype=np.int32)
-        flat_passable = self.passable.reshape(-1)
-        label = 0
-        for cell in np.flatnonzero(flat_passable):
-            if labels[cell] >= 0:
-                continue
-            reached = self.distances(int(cell)) < np.iinfo(np.int32).max // 4
-            labels[reached] = label
-            label += 1
-        return labels
+        """Connected-component label per flat cell (-1 for blocked cells), labels from 0 in order
+        of each component's lowest cell (:func:`~mapf_env.core.distance.component_labels`)."""
+        return component_labels(self.neighbors, np.zeros(self.num_cells, dtype=np.bool_))
 
     def to_ascii(self) -> str:
         """Rows of terrain characters joined by newlines."""

@@ -15,7 +15,7 @@ Episode instances (:meth:`EnvConfig.draw_instance`), in this order of precedence
    replacement from the rows the bucket filter keeps, with the env's reset RNG (kept in file
    order);
 4. no scenario (``scen=None``): a fresh scenario from
-   :func:`mapf_env.scenarios.generate` (``kind=scenario_kind``) with the env's reset RNG.
+   :func:`mapf_env.maps.scenarios.generate` (``kind=scenario_kind``) with the env's reset RNG.
 """
 
 from __future__ import annotations
@@ -176,6 +176,6 @@ class EnvConfig:
             pool = self._rows[0]
             rows = np.sort(rng.choice(pool, size=self.num_agents, replace=False))
             return self.scenario.subset(rows).instance(self.grid)
-        from mapf_env.scenarios import generate_instance
+        from mapf_env.maps.scenarios import generate_instance
 
         return generate_instance(self.grid, self.num_agents, kind=self.scenario_kind, seed=rng)

@@ -121,9 +121,9 @@ scenario_kind="random", tile_size=8, observations=True)``
 Version History
 ---------------
 * v0: initial release (step rule of DESIGN.md, egocentric 4-channel observations, ``state()``,
-  action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering).
-* v0 (same dynamics): ``observations=False`` / ``build_observations`` to skip observation
-  building in planner-driven episodes.
+  action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering). Added since, without a
+  change of dynamics or spaces (so still v0): ``observations=False`` / ``build_observations`` to
+  skip observation building in planner-driven episodes.
 """
 
 from __future__ import annotations

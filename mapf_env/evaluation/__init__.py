@@ -18,6 +18,7 @@ from mapf_env.evaluation.records import (
 from mapf_env.evaluation.runner import (
     SELECTIONS,
     evaluate,
+    record_episode,
     run_episode,
     selection_kwargs,
     thesis_buckets,
@@ -30,6 +31,7 @@ __all__ = [
     "evaluate",
     "read_csv",
     "read_json",
+    "record_episode",
     "run_episode",
     "save_records",
     "selection_kwargs",

@@ -29,7 +29,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -38,6 +38,9 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation.progress import progress_bar
 from mapf_env.evaluation.records import EpisodeRecord, StepRecord
 from mapf_env.policies.base import instance_agents, needs_observations, policy_name, reset_policy
+
+if TYPE_CHECKING:
+    from mapf_env.render.trajectory import Trajectory
 
 SELECTIONS: tuple[str, ...] = ("first-n", "buckets")
 
@@ -356,3 +359,16 @@ def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: 
         return run_episode(env, policy, seed, max_planner_failures=max_planner_failures,
                            scenario=_name_of(scen), selection=selection_label(selection, n),
                            progress=steps_bar)
+
+
+def record_episode(env: Any, policy: Any, seed: int | None = None, **run_kwargs: Any,
+                   ) -> tuple[EpisodeRecord, Trajectory]:
+    """:func:`run_episode` that also returns the episode's
+    :class:`~mapf_env.render.trajectory.Trajectory` (positions and plans per step, for
+    :func:`~mapf_env.render.save_animation` and the GUI's replays)."""
+    from mapf_env.render.trajectory import TrajectoryLog
+
+    log = TrajectoryLog(policy)
+    record = run_episode(env, policy, seed, on_reset=log.on_reset, on_step=log.on_step,
+                         **run_kwargs)
+    return record, log.trajectory(getattr(record, "label", "") or "")

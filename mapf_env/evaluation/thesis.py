@@ -27,11 +27,11 @@ from typing import Any
 
 import numpy as np
 
-from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation import plots
 from mapf_env.evaluation.records import EpisodeRecord, save_records
 from mapf_env.evaluation.report import fmt_seconds, format_table
-from mapf_env.evaluation.runner import NOT_RUN, evaluate, run_episode
+from mapf_env.evaluation.runner import NOT_RUN, evaluate
+from mapf_env.evaluation.warmup import warm_up
 
 THESIS_MAP = "warehouse-10-20-10-2-1"
 THESIS_SCENARIOS: tuple[str, ...] = tuple(f"{THESIS_MAP}-even-{k}" for k in range(1, 6))
@@ -49,32 +49,6 @@ THESIS_RESULTS: dict[int, tuple[str, str]] = {
     90: ("fails on all five scenarios", "< 0.2 s per step on all five"),
     100: ("fails", "< 0.3 s per step; 49 steps (even-1)"),
 }
-
-
-def warm_up(planners: Sequence[str], map: Any = THESIS_MAP, scenario: Any = THESIS_SCENARIOS[0],
-            num_agents: int = 5, step_agents: int | None = 30, time_limit: float = 10.0) -> None:
-    """Untimed warm-up: numba compiles (or loads its cache) and the kernels touch their buffers.
-
-    Each planner drives a whole episode of ``num_agents`` agents, then one step with
-    ``step_agents`` agents (a first call on a larger instance is still slower than the next ones;
-    None skips it). Calls are limited to ``time_limit`` seconds.
-    """
-    import mapf_env
-    from mapf_env.policies import make_policy
-
-    sizes = [(num_agents, 64)] + ([(step_agents, 1)] if step_agents else [])
-    for n, cycles in sizes:
-        try:
-            env = mapf_env.parallel_env(map, scenario, num_agents=n, max_cycles=cycles)
-        except MapfEnvError:   # a small scenario without that many agents: take all it has;
-            # a small map without that many free cells (generated scenario): one agent
-            env = mapf_env.parallel_env(map, scenario, max_cycles=cycles,
-                                        num_agents=None if scenario is not None else 1)
-        try:
-            for name in planners:
-                run_episode(env, make_policy(name, time_limit=time_limit))
-        finally:
-            env.close()
 
 
 def run_thesis(*, map: Any = THESIS_MAP, scenarios: Sequence[Any] = THESIS_SCENARIOS,

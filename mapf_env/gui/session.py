@@ -28,6 +28,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.core.scenario import Scenario, format_buckets, parse_buckets
 from mapf_env.errors import MapfEnvError, PlannerError, ScenarioError
 from mapf_env.render.scene import headings_between
@@ -383,13 +384,7 @@ class Session:
                 return None  # the env did not execute the plan as made: no honest overlay
         else:
             return None
-        out = []
-        for row in plan:
-            last = len(row) - 1
-            while last > 0 and row[last - 1] == row[-1]:
-                last -= 1
-            out.append(row[: last + 1])
-        return out
+        return [strip_trailing_waits(row) for row in plan]
 
     def table_rows(self, step: int | None = None) -> list[RobotRow]:
         """The robot table at ``step`` (default: the cursor).

@@ -32,37 +32,6 @@ class _Aborted(Exception):
     """Raised inside the worker thread to unwind an episode the window gave up."""
 
 
-#: built-in planner classes already run once in this process (numba compiled or cache loaded)
-_WARMED: set[type] = set()
-_WARM_LOCK = threading.Lock()
-
-
-def warm_up(policy: Any) -> bool:
-    """Run a built-in planner's policy once on a tiny generated instance, untimed, the first
-    time its planner class is used in this process: numba's compilation or cache loading would
-    otherwise be the first step's runtime and show as a spike at step 0 of the runtime chart.
-    Planners from elsewhere are left alone. Returns whether a warm-up ran."""
-    planner = getattr(policy, "planner", None)
-    cls = type(planner)
-    if planner is None or not cls.__module__.startswith("mapf_env.planners."):
-        return False
-    with _WARM_LOCK:
-        if cls in _WARMED:
-            return False
-        _WARMED.add(cls)
-    import mapf_env
-    from mapf_env.core.grid import GridMap
-    from mapf_env.evaluation import run_episode
-
-    env = mapf_env.parallel_env(GridMap.from_ascii("\n".join(["." * 8] * 8), name="warm-up"),
-                                None, num_agents=4, max_cycles=32)
-    try:
-        run_episode(env, policy, seed=0)   # the real episode resets the policy again
-    finally:
-        env.close()
-    return True
-
-
 class EpisodeWorker(QObject):
     """One episode of ``policy`` in ``env`` (see the module docstring).
 
@@ -146,11 +115,13 @@ class EpisodeWorker(QObject):
 
     def _run(self) -> None:
         from mapf_env.evaluation import run_episode
+        from mapf_env.evaluation.warmup import warm_up
 
         log = TrajectoryLog(self.policy, on_capture=self._on_step, gate=self._gate)
         try:
             with cancel_scope(self._abort):  # abort() also ends a running planner call
-                warm_up(self.policy)
+                # numba compiles on a built-in planner's first call: once per class, untimed
+                warm_up([self.policy], num_agents=4, step_agents=None, max_cycles=32, once=True)
                 record = run_episode(self.env, self.policy, seed=None, on_reset=log.on_reset,
                                      on_step=log.on_step)
         except _Aborted:
@@ -167,4 +138,4 @@ class EpisodeWorker(QObject):
             self.finished.emit(self.run_id, record)
 
 
-__all__ = ["EpisodeWorker", "warm_up"]
+__all__ = ["EpisodeWorker"]

@@ -1,4 +1,4 @@
-"""Maps and scenarios: MovingAI I/O, generators, and name resolution.
+"""Maps and scenarios: MovingAI I/O, map and scenario generators, and name resolution.
 
 ``load_map`` / ``load_scenario`` accept a path, or a bare benchmark name (``"warehouse-10-20-10-2-1"``,
 ``"warehouse-10-20-10-2-1-even-1"``) that is looked up in the data folder (``MAPF_ENV_DATA``, else
@@ -17,6 +17,8 @@ from mapf_env.maps.movingai import (
 )
 from mapf_env.maps.octile import octile_distances, octile_lengths
 from mapf_env.maps.resolve import load_map, load_scenario, resolve_map, resolve_scenario
+from mapf_env.maps.scenarios import generate as generate_scenario
+from mapf_env.maps.scenarios import generate_instance, largest_component_cells
 
 __all__ = [
     "WarehouseSpec",
@@ -24,7 +26,10 @@ __all__ = [
     "empty",
     "format_map",
     "format_scenario",
+    "generate_instance",
+    "generate_scenario",
     "load_map",
+    "largest_component_cells",
     "load_scenario",
     "octile_distances",
     "octile_lengths",

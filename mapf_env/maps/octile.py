@@ -6,9 +6,9 @@ to ``(r + dr, c + dc)`` needs both orthogonal cells ``(r + dr, c)`` and ``(r, c 
 It is the bucket key of the benchmark (``bucket = floor(length / 4)``), *not* a bound for
 4-connected MAPF (use :meth:`GridMap.distances` for that).
 
-Two numba kernels share one hand-rolled binary heap: a full Dijkstra table from one source, and
-point-to-point A* searches with the obstacle-free octile heuristic (admissible and consistent, so
-the first time the goal leaves the heap its cost is optimal).
+Two numba kernels use the package's binary heap (:mod:`mapf_env.core.heap`): a full Dijkstra
+table from one source, and point-to-point A* searches with the obstacle-free octile heuristic
+(admissible and consistent, so the first time the goal leaves the heap its cost is optimal).
 """
 
 from __future__ import annotations
@@ -19,6 +19,7 @@ import numba as nb
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.core.heap import heap_pop, heap_push
 from mapf_env.errors import InstanceError
 
 SQRT2 = math.sqrt(2.0)
@@ -57,46 +58,6 @@ def octile_neighbors(grid: GridMap) -> np.ndarray:
     return table
 
 
-# ---------------------------------------------------------------------------------------------
-# heap: (key, item) pairs in parallel arrays, lazy deletion (stale entries are skipped on pop)
-# ---------------------------------------------------------------------------------------------
-@nb.njit(cache=True, nogil=True)
-def _heap_push(keys: np.ndarray, items: np.ndarray, size: int, key: float, item: int) -> int:
-    i = size
-    keys[i] = key
-    items[i] = item
-    while i > 0:
-        parent = (i - 1) >> 1
-        if keys[parent] <= keys[i]:
-            break
-        keys[parent], keys[i] = keys[i], keys[parent]
-        items[parent], items[i] = items[i], items[parent]
-        i = parent
-    return size + 1
-
-
-@nb.njit(cache=True, nogil=True)
-def _heap_pop(keys: np.ndarray, items: np.ndarray, size: int) -> int:
-    """Remove the root (read it before calling); returns the new size."""
-    size -= 1
-    keys[0] = keys[size]
-    items[0] = items[size]
-    i = 0
-    while True:
-        left = 2 * i + 1
-        if left >= size:
-            break
-        child = left
-        if left + 1 < size and keys[left + 1] < keys[left]:
-            child = left + 1
-        if keys[i] <= keys[child]:
-            break
-        keys[child], keys[i] = keys[i], keys[child]
-        items[child], items[i] = items[i], items[child]
-        i = child
-    return size
-
-
 @nb.njit(cache=True, nogil=True)
 def octile_dijkstra(neighbors8: np.ndarray, costs: np.ndarray, source: int, out: np.ndarray) -> None:
     """Fill ``out`` (float64, one per cell) with octile distances from the free cell ``source``
@@ -108,11 +69,10 @@ def octile_dijkstra(neighbors8: np.ndarray, costs: np.ndarray, source: int, out:
     keys = np.empty(capacity, np.float64)
     items = np.empty(capacity, np.int32)
     out[source] = 0.0
-    size = _heap_push(keys, items, 0, 0.0, source)
+    size = heap_push(keys, items, 0, 0.0, source)
     while size > 0:
         dist = keys[0]
-        cell = items[0]
-        size = _heap_pop(keys, items, size)
+        cell, size = heap_pop(keys, items, size)
         if dist > out[cell]:
             continue
         for k in range(8):
@@ -121,7 +81,7 @@ def octile_dijkstra(neighbors8: np.ndarray, costs: np.ndarray, source: int, out:
                 cand = dist + costs[k]
                 if cand < out[nxt]:
                     out[nxt] = cand
-                    size = _heap_push(keys, items, size, cand, nxt)
+                    size = heap_push(keys, items, size, cand, nxt)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -155,11 +115,10 @@ def astar_one(neighbors8: np.ndarray, costs: np.ndarray, width: int, s: int, t: 
         return 0.0
     g[s] = 0.0
     tag[s] = query
-    size = _heap_push(keys, items, 0, _octile_heuristic(s, t, width), s)
+    size = heap_push(keys, items, 0, _octile_heuristic(s, t, width), s)
     while size > 0:
-        cell = items[0]
         f = keys[0]
-        size = _heap_pop(keys, items, size)
+        cell, size = heap_pop(keys, items, size)
         dist = g[cell]
         if f > dist + _octile_heuristic(cell, t, width) + 1e-9:
             continue  # stale entry: the cell was reached more cheaply since
@@ -172,7 +131,7 @@ def astar_one(neighbors8: np.ndarray, costs: np.ndarray, width: int, s: int, t: 
                 if tag[nxt] != query or cand < g[nxt]:
                     tag[nxt] = query
                     g[nxt] = cand
-                    size = _heap_push(keys, items, size, cand + _octile_heuristic(nxt, t, width),
+                    size = heap_push(keys, items, size, cand + _octile_heuristic(nxt, t, width),
                                       nxt)
     return np.inf
 

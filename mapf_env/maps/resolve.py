@@ -17,18 +17,14 @@ from mapf_env.maps import movingai
 
 
 def _find_data_file(name: str, suffix: str) -> Path | None:
-    try:
-        from mapf_env.datasets import find_file
-    except ImportError:  # pragma: no cover - datasets module not installed yet
-        return None
+    from mapf_env.datasets import find_file
+
     return find_file(name if name.endswith(suffix) else name + suffix)
 
 
 def _builtin_map(name: str) -> GridMap | None:
-    try:
-        from mapf_env.maps.generators import builtin_map
-    except ImportError:  # pragma: no cover
-        return None
+    from mapf_env.maps.generators import builtin_map
+
     return builtin_map(name)
 
 

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.planners.base import (
     STATUSES,
     Deadline,
@@ -20,7 +21,6 @@ from mapf_env.planners.base import (
     make_planner,
     path_costs,
     register_planner,
-    strip_trailing_waits,
 )
 
 register_planner("cbs", "mapf_env.planners.cbs:CBS")

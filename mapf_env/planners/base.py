@@ -20,6 +20,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from mapf_env.core.instance import Instance
+from mapf_env.core.paths import path_cost
 from mapf_env.errors import PlannerError
 
 Status = Literal["solved", "timeout", "infeasible", "node_limit"]
@@ -89,18 +90,6 @@ class PlanResult:
     def solved(self) -> bool:
         return self.status == "solved"
 
-    def padded_paths(self, length: int | None = None) -> np.ndarray:
-        """``(num_agents, T)`` int32 array, each path extended by waiting at its goal."""
-        if not self.paths:
-            return np.zeros((0, 0), dtype=np.int32)
-        horizon = max(len(p) for p in self.paths) if length is None else int(length)
-        out = np.empty((len(self.paths), horizon), dtype=np.int32)
-        for i, path in enumerate(self.paths):
-            n = min(len(path), horizon)
-            out[i, :n] = path[:n]
-            out[i, n:] = path[-1]
-        return out
-
 
 @runtime_checkable
 class Planner(Protocol):
@@ -114,20 +103,7 @@ class Planner(Protocol):
 
 def path_costs(paths: list[np.ndarray]) -> np.ndarray:
     """Per-agent cost of goal-terminated paths (trailing waits at the goal are not counted)."""
-    costs = np.empty(len(paths), dtype=np.int64)
-    for i, path in enumerate(paths):
-        path = np.asarray(path)
-        last = len(path) - 1
-        while last > 0 and path[last - 1] == path[-1]:
-            last -= 1
-        costs[i] = last
-    return costs
-
-
-def strip_trailing_waits(path: np.ndarray) -> np.ndarray:
-    """The path without repeated goal cells at its end (int32)."""
-    path = np.asarray(path, dtype=np.int32)
-    return path[: int(path_costs([path])[0]) + 1].copy()
+    return np.array([path_cost(p) for p in paths], dtype=np.int64)
 
 
 _CANCEL = threading.local()

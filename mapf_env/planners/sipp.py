@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from mapf_env.core.heap import heap_pop, heap_push
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners.reservation import (
@@ -191,52 +192,6 @@ def _moves_into(cells, compact, cell, hard, t, source):
 
 
 @nb.njit(cache=True, nogil=True)
-def _heap_less(key_a, node_a, key_b, node_b):
-    return key_a < key_b or (key_a == key_b and node_a > node_b)
-
-
-@nb.njit(cache=True, nogil=True)
-def _heap_push(keys, nodes, size, key, node):
-    i = size
-    while i > 0:
-        parent = (i - 1) >> 1
-        if not _heap_less(key, node, keys[parent], nodes[parent]):
-            break
-        keys[i] = keys[parent]
-        nodes[i] = nodes[parent]
-        i = parent
-    keys[i] = key
-    nodes[i] = node
-    return size + 1
-
-
-@nb.njit(cache=True, nogil=True)
-def _heap_pop(keys, nodes, size):
-    """Remove the top; return ``(node, new size)``."""
-    top = nodes[0]
-    size -= 1
-    key = keys[size]
-    node = nodes[size]
-    i = 0
-    while True:
-        child = 2 * i + 1
-        if child >= size:
-            break
-        if child + 1 < size and _heap_less(keys[child + 1], nodes[child + 1], keys[child],
-                                           nodes[child]):
-            child += 1
-        if not _heap_less(keys[child], nodes[child], key, node):
-            break
-        keys[i] = keys[child]
-        nodes[i] = nodes[child]
-        i = child
-    if size > 0:
-        keys[i] = key
-        nodes[i] = node
-    return top, size
-
-
-@nb.njit(cache=True, nogil=True)
 def _key(f, conflicts, h):
     """Heap key ordering by ``f``, then soft collisions, then ``h`` (21 bits each, saturated).
 
@@ -308,11 +263,11 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
     iv_best[0] = 0
     generated = 1
     expanded = 0
-    size = _heap_push(heap_keys, heap_nodes, 0, _key(max(h[start], holding), 0, h[start]), 0)
+    size = heap_push(heap_keys, heap_nodes, 0, _key(max(h[start], holding), 0, h[start]), 0)
     check_clock = deadline < math.inf
 
     while size > 0:
-        node, size = _heap_pop(heap_keys, heap_nodes, size)
+        node, size = heap_pop(heap_keys, heap_nodes, size)
         iv = pool[node, _IV]
         if iv_best[iv] != node:
             continue  # superseded by an earlier arrival in the same safe interval
@@ -378,7 +333,7 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                 pool[new, _PARENT] = node
                 iv_best[j] = new
                 f = max(arrive + h[y], holding)
-                size = _heap_push(heap_keys, heap_nodes, size, _key(f, new_conf, h[y]), new)
+                size = heap_push(heap_keys, heap_nodes, size, _key(f, new_conf, h[y]), new)
     return SIPP_NO_PATH, empty, generated, expanded, 0
 
 

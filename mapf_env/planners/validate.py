@@ -32,7 +32,9 @@ __all__ = ["agent_cost", "sum_of_costs", "makespan", "validate_solution"]
 def agent_cost(path: Sequence[int]) -> int:
     """The time step at which the agent reaches its goal (``path[-1]``) for the last time.
 
-    Trailing waits are not counted; an agent whose path is only its goal costs 0.
+    Trailing waits are not counted; an agent whose path is only its goal costs 0. (Written
+    here again rather than taken from :mod:`mapf_env.core.paths`: the validator checks what the
+    planners report, so it shares no code with them.)
     """
     cells = [int(c) for c in path]
     if not cells:

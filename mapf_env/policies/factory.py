@@ -5,8 +5,9 @@
   options after colons: ``"cbs:heuristic=wdg:symmetry=true"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
 * ``"random"`` -> :class:`RandomPolicy`;
-* a path to a saved model (``*.zip``) -> ``mapf_env.rl.SB3Policy.load(path)`` (needs the ``rl``
-  extra and the RL module of this package).
+* a path to a saved model (``*.zip``) -> the loader registered for its suffix
+  (:mod:`mapf_env.policies.loaders`; ``.zip``: ``mapf_env.rl.SB3Policy.load``, needs the ``rl``
+  extra).
 """
 
 from __future__ import annotations
@@ -17,30 +18,13 @@ from typing import Any
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import available_planners
 from mapf_env.policies.expert import ExpertPolicy
+from mapf_env.policies.loaders import load_model_policy
 from mapf_env.policies.random import RandomPolicy
 
 
 def policy_choices() -> list[str]:
     """Spec words accepted by :func:`make_policy` (besides model paths)."""
     return [*available_planners(), "random"]
-
-
-def load_model_policy(path: str | Path) -> Any:
-    """A learned policy saved at ``path``, through ``mapf_env.rl.SB3Policy.load``."""
-    path = Path(path)
-    if not path.is_file():
-        raise MapfEnvError(f"expected a saved model file at {path}, found no such file")
-    try:
-        from mapf_env.rl import SB3Policy
-    except ImportError as exc:
-        raise MapfEnvError(
-            f"--policy {path.name}: a saved model requires the rl extra "
-            f"(pip install 'mapf_env[rl]') and mapf_env.rl.SB3Policy, which is not available "
-            f"here ({exc})") from exc
-    loader = getattr(SB3Policy, "load", None)
-    if loader is None:
-        raise MapfEnvError("expected mapf_env.rl.SB3Policy.load(path), found no load method")
-    return loader(path)
 
 
 def _value(text: str) -> Any:

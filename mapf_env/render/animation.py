@@ -34,6 +34,7 @@ from typing import Any
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.errors import RenderError
 from mapf_env.render.scene import (
     SceneRenderer,
@@ -100,14 +101,7 @@ def _remaining(plan: np.ndarray | None, coords: np.ndarray, fraction: float) -> 
     if plan is None:
         return None
     start = 1 if fraction >= 0.5 and plan.shape[1] > 1 else 0
-    return [_strip_waits(plan[i, start:]) for i in range(plan.shape[0])]
-
-
-def _strip_waits(path: np.ndarray) -> np.ndarray:
-    last = len(path) - 1
-    while last > 0 and path[last - 1] == path[-1]:
-        last -= 1
-    return path[: last + 1]
+    return [strip_trailing_waits(plan[i, start:]) for i in range(plan.shape[0])]
 
 
 def _frames_from(source: Any, substeps: int, tile_size: int | None, window: Window | None,
@@ -140,7 +134,7 @@ def _frames_from(source: Any, substeps: int, tile_size: int | None, window: Wind
     if steps is not None and not isinstance(source, Sequence):
         raise RenderError(
             "expected positions to animate, found an episode record without them; record the "
-            "episode with mapf_env.render.record_episode(env, policy) (or pass a TrajectoryLog's "
+            "episode with mapf_env.evaluation.record_episode(env, policy) (or pass a TrajectoryLog's "
             "hooks to run_episode) and pass the trajectory")
     raise RenderError("expected a Trajectory, a TrajectoryLog, or a non-empty sequence of "
                      f"(H, W, 3) uint8 frames, found {type(source).__name__}")

@@ -9,7 +9,8 @@
     record = run_episode(env, policy, on_reset=log.on_reset, on_step=log.on_step)
     save_animation(log, "episode.gif")
 
-:func:`record_episode` does exactly that and returns ``(record, trajectory)``.
+:func:`mapf_env.evaluation.record_episode` does exactly that and returns
+``(record, trajectory)``.
 """
 
 from __future__ import annotations
@@ -169,17 +170,6 @@ class TrajectoryLog:
                           plans if any(p is not None for p in plans) else None, name)
 
 
-def record_episode(env: Any, policy: Any, seed: int | None = None, **run_kwargs: Any,
-                   ) -> tuple[Any, Trajectory]:
-    """:func:`mapf_env.evaluation.run_episode` that also returns the :class:`Trajectory`."""
-    from mapf_env.evaluation import run_episode
-
-    log = TrajectoryLog(policy)
-    record = run_episode(env, policy, seed, on_reset=log.on_reset, on_step=log.on_step,
-                         **run_kwargs)
-    return record, log.trajectory(getattr(record, "label", "") or "")
-
-
 def as_trajectory(source: Any, *, grid: GridMap | None = None,
                   goals: np.ndarray | None = None) -> Trajectory | None:
     """A :class:`Trajectory` from ``source`` when it carries positions, else None.
@@ -206,4 +196,4 @@ def as_trajectory(source: Any, *, grid: GridMap | None = None,
     return None
 
 
-__all__ = ["StepCapture", "Trajectory", "TrajectoryLog", "as_trajectory", "record_episode"]
+__all__ = ["StepCapture", "Trajectory", "TrajectoryLog", "as_trajectory"]

@@ -1,7 +1,8 @@
 """Reinforcement and imitation learning for the MAPF env with stable-baselines3 and torch.
 
 Requires the ``rl`` extra (``pip install 'mapf_env[rl]'``). Importing this package registers the
-single-agent Gymnasium view ``mapf_env/MAPFSingle-v0``.
+single-agent Gymnasium view ``mapf_env/MAPFSingle-v0`` and the ``.zip`` model loader of
+:mod:`mapf_env.policies.loaders` (:mod:`mapf_env.rl.loading`).
 
 * :func:`make_vec_env` / :class:`MAPFVecEnv`: an SB3 ``VecEnv`` over the batched env, one row per
   agent (parameter sharing), auto-reset, ``terminal_observation`` / ``TimeLimit.truncated``,
@@ -24,6 +25,8 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from mapf_env.rl.algos import ALGOS
+from mapf_env.rl.loading import register as _register_model_loader
 from mapf_env.rl.single import SINGLE_ENV_ID, MAPFSingleEnv, register_single_env
 
 # torch and stable-baselines3 load on first use of a name below, so that ``mapf-env`` commands
@@ -34,7 +37,7 @@ _LAZY = {
     "record_demonstrations": "imitation",
     "MAPFWindowCNN": "networks", "default_policy_kwargs": "networks",
     "SB3Policy": "policy", "load_model": "policy",
-    "ALGOS": "train", "TrainConfig": "train", "TrainResult": "train",
+    "TrainConfig": "train", "TrainResult": "train",
     "MAPFVecEnv": "vec_env", "make_vec_env": "vec_env",
 }
 
@@ -51,6 +54,7 @@ def __getattr__(name: str) -> Any:
 
 
 register_single_env()
+_register_model_loader()  # make_policy("model.zip") loads SB3 models
 
 __all__ = [
     "ALGOS",

@@ -1,7 +1,7 @@
 """``mapf-env train``: train a learned policy (PPO, MaskablePPO, BC from PBS, BC + PPO).
 
-Registered by :func:`add_train_subparser`, which ``mapf_env.cli`` calls when the ``rl`` extra is
-installed. Example::
+Registered by :func:`add_train_subparser`, which ``mapf_env.cli`` calls (torch loads only when
+the command runs). Example::
 
     mapf-env train --algo bc+ppo --map random-32-32-10 --agents 16 --steps 500000 \\
         --time-budget 1800 --eval-scen random-32-32-10-random-1 --out runs/bc_ppo/model.zip
@@ -16,10 +16,7 @@ from pathlib import Path
 from typing import Any
 
 from mapf_env.errors import MapfEnvError
-
-#: The ``--algo`` choices (the same as :data:`mapf_env.rl.train.ALGOS`; kept here so that building
-#: the ``mapf-env`` parser does not import torch).
-ALGOS: tuple[str, ...] = ("ppo", "maskable-ppo", "bc", "bc+ppo")
+from mapf_env.rl.algos import ALGOS
 
 
 def _configure(p: argparse.ArgumentParser) -> None:

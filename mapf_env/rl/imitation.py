@@ -355,21 +355,3 @@ def behaviour_cloning(policy: Any, demos: Demonstrations, *, epochs: int = 5,
                 break
     policy.set_training_mode(False)
     return history
-
-
-def cloning_accuracy(policy: Any, demos: Demonstrations, batch_size: int = 4096) -> float:
-    """Fraction of samples whose masked argmax action equals the expert's label."""
-    from mapf_env.rl.policy import action_logits
-
-    device = policy.device
-    correct = 0
-    policy.set_training_mode(False)
-    with torch.no_grad():
-        for start in range(0, len(demos), batch_size):
-            sl = slice(start, start + batch_size)
-            obs = torch.as_tensor(demos.windows(sl), device=device)
-            masks = torch.as_tensor(demos.masks[sl], device=device)
-            logits = action_logits(policy, obs).masked_fill(~masks, -1e8)
-            pred = logits.argmax(1).cpu().numpy()
-            correct += int((pred == demos.actions[sl]).sum())
-    return correct / max(1, len(demos))

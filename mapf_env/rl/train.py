@@ -44,12 +44,11 @@ import torch
 from stable_baselines3.common.callbacks import BaseCallback
 
 from mapf_env.errors import MapfEnvError
+from mapf_env.rl.algos import ALGOS
 from mapf_env.rl.heldout import evaluate_instances, summarise
 from mapf_env.rl.networks import default_policy_kwargs
 from mapf_env.rl.policy import SB3Policy
 from mapf_env.rl.vec_env import make_vec_env
-
-ALGOS: tuple[str, ...] = ("ppo", "maskable-ppo", "bc", "bc+ppo")
 
 
 @dataclass

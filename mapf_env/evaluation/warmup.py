@@ -1,0 +1,81 @@
+"""The package's one warm-up: run planner policies once, untimed, before anything is timed.
+
+numba compiles a kernel (or loads it from its cache) on its first call, and the kernels touch
+their buffers the first time; without a warm-up that cost is the first step's runtime (a spike at
+step 0 of every runtime chart). The CLI, the thesis reproduction, the benchmarks and the GUI's
+episode worker all call :func:`warm_up`.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+from mapf_env.errors import MapfEnvError
+
+__all__ = ["warm_up"]
+
+#: built-in planner classes already warmed up in this process (for ``once=True``)
+_WARMED: set[type] = set()
+_WARM_LOCK = threading.Lock()
+
+
+def _tiny_map() -> Any:
+    from mapf_env.core.grid import GridMap
+
+    return GridMap.from_ascii("\n".join(["." * 8] * 8), name="warm-up")
+
+
+def _builtin_planner(policy: Any) -> bool:
+    planner = getattr(policy, "planner", None)
+    return planner is not None and type(planner).__module__.startswith("mapf_env.planners.")
+
+
+def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
+            num_agents: int = 5, step_agents: int | None = 30, max_cycles: int = 64,
+            time_limit: float = 10.0, once: bool = False) -> bool:
+    """Run each policy through untimed episodes; returns whether any ran.
+
+    Args:
+        policies: policy specs (``"pbs"``, ``"cbs:heuristic=wdg"``: built with
+            :func:`~mapf_env.policies.make_policy` and ``time_limit``) or policy objects. Only
+            policies that drive a built-in planner (``mapf_env.planners``) are run: nothing else
+            has numba kernels to compile.
+        map, scenario: where to run (path, name or object, as the env takes them); ``map=None``
+            is an empty 8x8 map with a generated scenario.
+        num_agents: agents of the first episode (``max_cycles`` steps); where the map or the
+            scenario has fewer, all of them (a generated scenario on a small map: one agent).
+        step_agents: agents of a second, one-step episode (a first call on a larger instance is
+            still slower than the next ones); None skips it.
+        once: skip a policy whose planner class was warmed up in this process already (the
+            GUI's rule: every run would otherwise pay an episode).
+    """
+    import mapf_env
+    from mapf_env.evaluation.runner import run_episode
+    from mapf_env.policies import make_policy
+
+    chosen = [make_policy(p, time_limit=time_limit) if isinstance(p, str) else p for p in policies]
+    chosen = [p for p in chosen if _builtin_planner(p)]
+    if once:
+        with _WARM_LOCK:
+            fresh = [p for p in chosen if type(p.planner) not in _WARMED]
+            _WARMED.update(type(p.planner) for p in fresh)
+        chosen = fresh
+    if not chosen:
+        return False
+    map = _tiny_map() if map is None else map
+    sizes = [(num_agents, max_cycles)] + ([(step_agents, 1)] if step_agents else [])
+    for n, cycles in sizes:
+        try:
+            env = mapf_env.parallel_env(map, scenario, num_agents=n, max_cycles=cycles)
+        except MapfEnvError:   # a small scenario without that many agents: take all it has;
+            # a small map without that many free cells (generated scenario): one agent
+            env = mapf_env.parallel_env(map, scenario, max_cycles=cycles,
+                                        num_agents=None if scenario is not None else 1)
+        try:
+            for policy in chosen:
+                run_episode(env, policy, seed=0)   # a real episode resets the policy again
+        finally:
+            env.close()
+    return True

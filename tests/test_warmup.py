@@ -1,0 +1,47 @@
+"""The one warm-up (mapf_env.evaluation.warmup): built-in planners only, once per class on
+request, small maps handled."""
+
+from __future__ import annotations
+
+import mapf_env
+from mapf_env.core.grid import GridMap
+from mapf_env.evaluation import warmup
+from mapf_env.policies import ExpertPolicy, RandomPolicy
+
+
+class ForeignPlanner:
+    """Not one of mapf_env.planners: nothing to compile, so never warmed up."""
+
+    name = "foreign"
+
+    def __init__(self) -> None:
+        self.calls = 0
+
+    def solve(self, instance, *, time_limit=60.0, seed=None):
+        raise AssertionError("a foreign planner must not be warmed up")
+
+
+def test_warm_up__built_in_planners_once_per_process(monkeypatch):
+    """The GUI's first run's step 0 must not carry numba's compilation / cache loading."""
+    monkeypatch.setattr(warmup, "_WARMED", set())
+    kw = {"num_agents": 4, "step_agents": None, "max_cycles": 32, "once": True}
+    policy = ExpertPolicy("pbs")
+    assert warmup.warm_up([policy], **kw) and policy.calls > 0   # it ran a whole tiny episode
+    assert not warmup.warm_up([ExpertPolicy("pbs")], **kw)       # once per planner class
+    assert warmup.warm_up([ExpertPolicy("cbs")], **kw)
+    foreign = ExpertPolicy(ForeignPlanner(), time_limit=5.0)    # not ours: left alone
+    assert not warmup.warm_up([foreign], **kw) and foreign.planner.calls == 0
+    assert not warmup.warm_up([RandomPolicy()], **kw)
+
+
+def test_warm_up__on_a_map_smaller_than_its_default_sizes(monkeypatch):
+    sizes, make = [], mapf_env.parallel_env
+
+    def recording(*args, **kwargs):
+        env = make(*args, **kwargs)
+        sizes.append(len(env.possible_agents))
+        return env
+
+    monkeypatch.setattr(mapf_env, "parallel_env", recording)
+    warmup.warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 30 don't fit
+    assert sizes == [5, 1]
