@@ -8,6 +8,7 @@ cell reached by action ``a``.
 from __future__ import annotations
 
 from enum import IntEnum
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -31,3 +32,23 @@ UNREACHABLE = np.int32(2**30)
 
 #: Sentinel for "no cell" in flat-id arrays.
 NO_CELL = np.int32(-1)
+
+
+class EnvLike(Protocol):
+    """What policies, the evaluator and the trajectory log use of an env: PettingZoo's parallel
+    API, and ``unwrapped``, the :class:`~mapf_env.envs.MAPFParallelEnv` underneath any wrappers
+    (its ``instance()`` is the current state as an :class:`~mapf_env.core.Instance`; typed
+    ``Any`` because PettingZoo types ``unwrapped`` as a plain ``ParallelEnv``)."""
+
+    @property
+    def agents(self) -> list[str]: ...
+
+    @property
+    def unwrapped(self) -> Any: ...
+
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None,
+              ) -> tuple[dict[str, Any], dict[str, Any]]: ...
+
+    def step(self, actions: dict[str, int]) -> tuple[dict[str, Any], dict[str, float],
+                                                     dict[str, bool], dict[str, bool],
+                                                     dict[str, Any]]: ...

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 from cbs_reference import check_path, grid_and_constraints, reference_cost
 from hypothesis import given, settings
@@ -11,7 +9,6 @@ from hypothesis import given, settings
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
 from mapf_env.planners.astar import OccupancyTable, SpaceTimeAStar, index_constraints
-from mapf_env.planners.base import Deadline
 from mapf_env.planners.constraints import EDGE, INF_TIME, LENGTH_MAX, POSITIVE, VERTEX
 
 NO_ROWS = np.zeros((0, 5), dtype=np.int64)
@@ -155,19 +152,30 @@ def test_astar__permanently_cut_off_goal_is_no_path_without_search(warehouse_map
     assert res.status == "found" and len(res.path) - 1 == inst.shortest_path_lengths()[0]
 
 
+class _ExpiresAfter:
+    """A deadline that expires at its ``n``-th look: the test counts checks, not seconds."""
+
+    def __init__(self, n: int) -> None:
+        self.n = n
+        self.looks = 0
+
+    def expired(self) -> bool:
+        self.looks += 1
+        return self.looks >= self.n
+
+
 def test_astar__deadline_is_honoured_inside_one_search(warehouse_map, warehouse_even1):
     """The goal is taken at t = 3 000 000: the only paths wander for that long, a search of
-    millions of expansions (seconds); the deadline stops it."""
+    millions of expansions; the deadline, looked at between chunks of expansions, stops it."""
     inst = warehouse_even1.instance(warehouse_map, num_agents=1)
     goal = int(inst.goals[0])
     rows = [[VERTEX, goal, -1, 3_000_000, 3_000_000]]
     ll = SpaceTimeAStar(inst)
-    ll.plan(0, NO_ROWS)  # compile outside the timing
-    t0 = time.perf_counter()
-    res = ll.plan(0, np.array(rows), deadline=Deadline(0.2))
-    elapsed = time.perf_counter() - t0
-    assert res.status == "timeout"
-    assert 0.2 <= elapsed < 1.2  # chunks take ~1 ms; never hangs, loose for shared CI machines
+    deadline = _ExpiresAfter(3)
+    res = ll.plan(0, np.array(rows), deadline=deadline)
+    assert res.status == "timeout" and deadline.looks == 3
+    # a look after every chunk (and after every growth of the node pool or hash table)
+    assert 0 < res.expanded <= 3 * ll.chunk
 
 
 def test_index_constraints__earliest_finish_and_horizon():

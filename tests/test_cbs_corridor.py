@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 from cbs_reference import corridor_instances, joint_optimal_soc
 from hypothesis import HealthCheck, given, settings
-from test_cbs import ICBS, _ascii_instance, check_against_optimum, check_result
+from test_cbs import ICBS, NO_TIME_LIMIT, _ascii_instance, check_against_optimum, check_result
 
 from mapf_env.core.grid import GridMap
 from mapf_env.planners import CBS
@@ -34,7 +34,7 @@ CORRIDOR_OPTIONS = [
 def test_cbs__corridor_options_keep_the_brute_force_optimum(options, instance):
     expected = joint_optimal_soc(instance, max_states=1_000_000)
     config = {**ICBS, **options} if options else {}
-    result = CBS(max_nodes=3000, **config).solve(instance, time_limit=20.0)
+    result = CBS(max_nodes=3000, **config).solve(instance, time_limit=NO_TIME_LIMIT)
     check_against_optimum(instance, result, expected)
 
 

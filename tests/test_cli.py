@@ -7,10 +7,13 @@ import json
 import sys
 
 import pytest
-from conftest import data_file
+from conftest import data_file, needs
 
 from mapf_env.cli import build_parser, main
 from mapf_env.evaluation import read_csv, read_json
+
+#: `run`, `demo` and `bench` write charts (matplotlib)
+VIZ = needs("matplotlib", "viz")
 
 HELP_COMMANDS = [[], ["demo"], ["run"], ["bench"], ["bench", "thesis"], ["download"], ["gui"],
                  pytest.param(["train"], marks=pytest.mark.skipif(
@@ -33,6 +36,7 @@ def test_cli__parser_lists_all_commands():
         assert name in text
 
 
+@VIZ
 def test_cli__demo_runs_and_writes_outputs(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--no-progress"]) == 0
@@ -57,6 +61,7 @@ def _map():
     return str(data_file("maps", "warehouse-10-20-10-2-1.map"))
 
 
+@VIZ
 @pytest.mark.parametrize("policy", ["pbs", "cbs", "pp"])
 def test_cli__run_expert_episode(policy, tmp_path, capsys):
     out = tmp_path / policy
@@ -84,6 +89,7 @@ def _table_cell(text: str, column: str) -> str:
     return lines[header + 2].split()[names.index(column)]
 
 
+@VIZ
 def test_cli__run_random_with_replan_option(tmp_path, capsys):
     out = tmp_path / "random"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--policy", "random",
@@ -95,6 +101,7 @@ def test_cli__run_random_with_replan_option(tmp_path, capsys):
     assert _table_cell(capsys.readouterr().out, "overhead") == "-"
 
 
+@VIZ
 def test_cli__run_on_deviation(tmp_path):
     out = tmp_path / "dev"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "10", "--policy", "pbs",
@@ -153,6 +160,7 @@ def test_cli__unrelated_import_errors_are_not_hidden(monkeypatch):
         cli.main(["demo"])
 
 
+@VIZ
 def test_cli__render_gif(tmp_path, capsys):
     out = tmp_path / "gif"
     code = main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--buckets", "0",
@@ -186,6 +194,7 @@ def test_cli__render_mp4_without_ffmpeg_fails_before_the_episode(monkeypatch, tm
     assert not out.exists()   # refused up front, not after running the episode
 
 
+@VIZ
 def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
     from mapf_env.evaluation import warmup
 
@@ -199,6 +208,7 @@ def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
     assert len(calls) == 1
 
 
+@VIZ
 def test_cli__bench_thesis_small(tmp_path, capsys):
     out = tmp_path / "thesis"
     code = main(["bench", "thesis", "--scen", "warehouse-10-20-10-2-1-even-1", "--agents", "10",
@@ -231,6 +241,7 @@ def test_cli__records_are_valid_json(tmp_path):
     assert doc["format"] == "mapf_env.records" and len(doc["episodes"]) == 1
 
 
+@VIZ
 def test_cli__planner_spec_switch_and_first_n_protocol(tmp_path):
     out = tmp_path / "spec"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5",

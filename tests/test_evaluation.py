@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from conftest import needs
 from evaluation_fakes import ScriptedPlanner, TinyEnv, straight_paths
 
 from mapf_env.core.grid import GridMap
@@ -164,6 +165,7 @@ def _assert_png(path):
     assert data[:8] == PNG_MAGIC and len(data) > 2000
 
 
+@needs("matplotlib", "viz")
 def test_plots__write_non_empty_pngs(tmp_path):
     records = sample_records()
     for name, fn in (("runtime", plots.plot_runtime_over_steps), ("soc", plots.plot_soc_over_steps),
@@ -173,6 +175,7 @@ def test_plots__write_non_empty_pngs(tmp_path):
         _assert_png(path)
 
 
+@needs("matplotlib", "viz")
 def test_plots__one_line_per_record_with_planner_calls():
     records = sample_records()
     fig = plots.plot_runtime_over_steps(records)

@@ -80,6 +80,7 @@ def test_render_ansi__characters():
 
 
 def test_window__headless_show_and_close():
+    pytest.importorskip("pygame", reason="the viz extra (pygame-ce) is not installed")
     win = HumanWindow("test", fps=None)
     win.show(np.zeros((20, 30, 3), dtype=np.uint8))
     assert win.is_open
@@ -92,6 +93,8 @@ def test_window__headless_show_and_close():
 
 @pytest.mark.parametrize("mode", ["rgb_array", "ansi", "human"])
 def test_env_render_modes(mode):
+    if mode == "human":
+        pytest.importorskip("pygame", reason="the viz extra (pygame-ce) is not installed")
     inst = Instance(GRID, np.array([0, 8], np.int32), np.array([2, 6], np.int32))
     env = parallel_env(GRID, None, num_agents=2, render_mode=mode, tile_size=TS)
     env.reset(options={"instance": inst})

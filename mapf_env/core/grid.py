@@ -14,6 +14,8 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from collections.abc import Iterable
+from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -49,6 +51,7 @@ def _build_neighbors(passable: np.ndarray) -> np.ndarray:
     return table
 
 
+@dataclass(frozen=True, eq=False, repr=False, slots=True)
 class GridMap:
     """An immutable grid map.
 
@@ -62,17 +65,24 @@ class GridMap:
         terrain: ``(height, width)`` uint8 character codes (read-only).
         passable: ``(height, width)`` bool (read-only).
         neighbors: ``(cells, 5)`` int32, action order of :class:`~mapf_env.types.Action`.
+
+    Equality and hashing are by terrain (not name); a pickle holds terrain and name only.
     """
 
-    __slots__ = ("name", "terrain", "passable", "neighbors", "_dist_cache", "_lock")
+    terrain: np.ndarray
+    name: str = ""
+    passable: np.ndarray = field(init=False)
+    neighbors: np.ndarray = field(init=False)
+    _dist_cache: OrderedDict[int, np.ndarray] = field(init=False)
+    _lock: threading.Lock = field(init=False)
 
     #: Upper bound on the memory of cached distance tables per grid (least recently used
     #: tables are dropped first). Env resets with random goals would otherwise grow the cache
     #: to one table per free cell (about 230 MB on warehouse-10-20-10-2-1).
-    distance_cache_bytes: int = 128 * 2**20
+    distance_cache_bytes: ClassVar[int] = 128 * 2**20
 
-    def __init__(self, terrain: np.ndarray, name: str = "") -> None:
-        codes = _as_codes(terrain)
+    def __post_init__(self) -> None:
+        codes = _as_codes(self.terrain)
         if codes.ndim != 2 or codes.shape[0] == 0 or codes.shape[1] == 0:
             raise MapFormatError(f"expected a non-empty 2-D terrain array, found shape {codes.shape}")
         bad = ~np.isin(codes, np.frombuffer("".join(sorted(TERRAIN_CHARS)).encode(), np.uint8))
@@ -88,8 +98,9 @@ class GridMap:
         passable.setflags(write=False)
         neighbors = _build_neighbors(passable)
         neighbors.setflags(write=False)
-        object.__setattr__(self, "name", str(name))
+        # the derived fields of a frozen dataclass are set once, here (dataclasses' own way)
         object.__setattr__(self, "terrain", codes)
+        object.__setattr__(self, "name", str(self.name))
         object.__setattr__(self, "passable", passable)
         object.__setattr__(self, "neighbors", neighbors)
         object.__setattr__(self, "_dist_cache", OrderedDict())
@@ -111,10 +122,7 @@ class GridMap:
             raise MapFormatError("expected rows of equal length in the ASCII map")
         return cls(np.array([list(r) for r in rows]), name)
 
-    # -- immutability, equality, pickling ----------------------------------------------------
-    def __setattr__(self, key: str, value: object) -> None:
-        raise AttributeError("GridMap is immutable")
-
+    # -- equality, pickling --------------------------------------------------------------------
     def __eq__(self, other: object) -> bool:
         if not isinstance(other, GridMap):
             return NotImplemented
@@ -125,10 +133,10 @@ class GridMap:
     def __hash__(self) -> int:
         return hash((self.terrain.shape, self.terrain.tobytes()))
 
-    def __getstate__(self) -> dict:
+    def __getstate__(self) -> dict[str, Any]:
         return {"terrain": np.asarray(self.terrain), "name": self.name}
 
-    def __setstate__(self, state: dict) -> None:
+    def __setstate__(self, state: dict[str, Any]) -> None:
         GridMap.__init__(self, state["terrain"], state["name"])
 
     def __repr__(self) -> str:

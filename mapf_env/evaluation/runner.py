@@ -38,6 +38,7 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation.progress import progress_bar
 from mapf_env.evaluation.records import EpisodeRecord, StepRecord
 from mapf_env.policies.base import instance_agents, needs_observations, policy_name, reset_policy
+from mapf_env.types import EnvLike
 
 if TYPE_CHECKING:
     from mapf_env.render.trajectory import Trajectory
@@ -69,7 +70,7 @@ def selection_label(selection: str, num_agents: int) -> str:
 # ---------------------------------------------------------------------------------------------
 # one episode
 # ---------------------------------------------------------------------------------------------
-def _goal_flags(env: Any, infos: dict[str, Any], agents: list[str], index: dict[str, int],
+def _goal_flags(env: EnvLike, infos: dict[str, Any], agents: list[str], index: dict[str, int],
                 previous: np.ndarray) -> np.ndarray:
     """Whether each agent (possible_agents order) is on its goal now.
 
@@ -132,7 +133,7 @@ def _policy_params(policy: Any) -> dict[str, Any]:
     return params
 
 
-def run_episode(env: Any, policy: Any, seed: int | None = None, *,
+def run_episode(env: EnvLike, policy: Any, seed: int | None = None, *,
                 max_planner_failures: int | None = None, scenario: str | None = None,
                 selection: str = "", progress: Any = None,
                 on_reset: Callable[[Any], None] | None = None,
@@ -167,7 +168,7 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
 
 
 @contextlib.contextmanager
-def _observations_for(env: Any, policy: Any) -> Iterator[None]:
+def _observations_for(env: EnvLike, policy: Any) -> Iterator[None]:
     """Let the env build observations exactly when ``policy`` needs them, while it runs."""
     base = env.unwrapped
     wanted = needs_observations(policy)
@@ -182,7 +183,7 @@ def _observations_for(env: Any, policy: Any) -> Iterator[None]:
         base.build_observations = previous
 
 
-def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: int | None,
+def _run_episode(env: EnvLike, policy: Any, seed: int | None, max_planner_failures: int | None,
                  scenario: str | None, selection: str, progress: Any,
                  on_reset: Callable[[Any], None] | None,
                  on_step: Callable[[Any, StepRecord], None] | None) -> EpisodeRecord:
@@ -340,7 +341,7 @@ def evaluate(map: Any, scenarios: Iterable[Any], *, agent_counts: Sequence[int],
 NOT_RUN = "not run"
 
 
-def _not_run(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
+def _not_run(env: EnvLike, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
              failed_with: int) -> EpisodeRecord:
     """The record of an episode skipped because the policy failed with fewer agents: not a
     success, no steps, ``aborted`` says why (so success rates count it as a failure)."""
@@ -351,7 +352,7 @@ def _not_run(env: Any, policy: Any, seed: int | None, scen: Any, selection: str,
         params={**_policy_params(policy), "max_cycles": getattr(env.unwrapped, "max_cycles", None)})
 
 
-def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
+def _one(env: EnvLike, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
          max_planner_failures: int | None, step_progress: bool) -> EpisodeRecord:
     max_cycles = getattr(env.unwrapped, "max_cycles", None)
     with progress_bar(max_cycles, f"{policy_name(policy)} n={n}", enabled=step_progress,
@@ -361,7 +362,7 @@ def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: 
                            progress=steps_bar)
 
 
-def record_episode(env: Any, policy: Any, seed: int | None = None, **run_kwargs: Any,
+def record_episode(env: EnvLike, policy: Any, seed: int | None = None, **run_kwargs: Any,
                    ) -> tuple[EpisodeRecord, Trajectory]:
     """:func:`run_episode` that also returns the episode's
     :class:`~mapf_env.render.trajectory.Trajectory` (positions and plans per step, for

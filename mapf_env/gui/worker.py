@@ -26,6 +26,7 @@ from PySide6.QtCore import QObject, Signal
 
 from mapf_env.planners.base import cancel_scope
 from mapf_env.render.trajectory import StepCapture, TrajectoryLog
+from mapf_env.types import EnvLike
 
 
 class _Aborted(Exception):
@@ -45,7 +46,7 @@ class EpisodeWorker(QObject):
     finished = Signal(int, object)
     failed = Signal(int, str)
 
-    def __init__(self, run_id: int, env: Any, policy: Any, parent: QObject | None = None) -> None:
+    def __init__(self, run_id: int, env: EnvLike, policy: Any, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.run_id = run_id
         self.env = env

@@ -34,7 +34,7 @@ import numpy as np
 
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import PlannerStats
-from mapf_env.types import NUM_ACTIONS
+from mapf_env.types import NUM_ACTIONS, EnvLike
 
 #: Where a step's actions came from: a plan computed in this step (``"new"``), an earlier plan
 #: (``"previous"``), all agents waiting because no usable plan existed (``"wait"``), or a policy
@@ -72,12 +72,12 @@ class Policy(Protocol):
 
     name: str
 
-    def reset(self, env: Any, seed: int | None = None) -> None: ...
+    def reset(self, env: EnvLike, seed: int | None = None) -> None: ...
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]: ...
+    def act(self, env: EnvLike, observations: dict[str, Any]) -> dict[str, int]: ...
 
 
-def reset_policy(policy: Any, env: Any, seed: int | None = None) -> None:
+def reset_policy(policy: Any, env: EnvLike, seed: int | None = None) -> None:
     """Call ``policy.reset`` with the seed when its signature takes one, else ``reset(env)``."""
     reset = policy.reset
     try:
@@ -103,7 +103,7 @@ def policy_name(policy: Any) -> str:
     return str(name) if name else type(policy).__name__
 
 
-def instance_agents(env: Any, instance: Any) -> list[str]:
+def instance_agents(env: EnvLike, instance: Any) -> list[str]:
     """The agent name of each row of ``env.unwrapped.instance()``.
 
     The env lists all ``possible_agents``; with ``on_goal="remove"`` only the agents still on the
@@ -120,7 +120,7 @@ def instance_agents(env: Any, instance: Any) -> list[str]:
     return live
 
 
-def action_masks(env: Any, observations: dict[str, Any], infos: dict[str, Any] | None = None,
+def action_masks(env: EnvLike, observations: dict[str, Any], infos: dict[str, Any] | None = None,
                  ) -> dict[str, np.ndarray]:
     """Per-agent boolean masks of the actions that do not run into a wall or off the map.
 

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from typing import Any
 
 from mapf_env.errors import MapfEnvError
+from mapf_env.types import EnvLike
 
 
 class CallablePolicy:
@@ -39,11 +40,11 @@ class CallablePolicy:
         self.on_reset = on_reset
         self.last_info = None
 
-    def reset(self, env: Any, seed: int | None = None) -> None:
+    def reset(self, env: EnvLike, seed: int | None = None) -> None:
         if self.on_reset is not None:
             self.on_reset(env, seed)
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+    def act(self, env: EnvLike, observations: dict[str, Any]) -> dict[str, int]:
         if self.per_agent:
             return {agent: int(self.fn(obs)) for agent, obs in observations.items()}
         answer = self.fn(observations)

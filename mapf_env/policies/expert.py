@@ -52,6 +52,7 @@ from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Planner, PlanResult, make_planner
 from mapf_env.policies.base import ActInfo, instance_agents
+from mapf_env.types import EnvLike
 
 ReplanMode = Literal["every_step", "on_deviation", "once"]
 REPLAN_MODES: tuple[str, ...] = ("every_step", "on_deviation", "once")
@@ -123,7 +124,7 @@ class ExpertPolicy:
         self._ready = False
 
     # -- protocol ---------------------------------------------------------------------------------
-    def reset(self, env: Any, seed: int | None = None) -> None:
+    def reset(self, env: EnvLike, seed: int | None = None) -> None:
         """Forget the plan; remember the episode seed."""
         self._plan = None
         self._plan_agents = []
@@ -134,7 +135,7 @@ class ExpertPolicy:
         self.calls = 0
         self.failures = 0
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+    def act(self, env: EnvLike, observations: dict[str, Any]) -> dict[str, int]:
         """One action per agent in ``observations`` (module docstring for the rules).
 
         Agents in ``observations`` that are no longer part of the env's instance (removed with

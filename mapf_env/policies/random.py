@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from mapf_env.policies.base import action_masks
-from mapf_env.types import NUM_ACTIONS
+from mapf_env.types import NUM_ACTIONS, EnvLike
 
 
 class RandomPolicy:
@@ -40,10 +40,10 @@ class RandomPolicy:
         self.last_info = None
         self._rng = np.random.default_rng(seed)
 
-    def reset(self, env: Any, seed: int | None = None) -> None:
+    def reset(self, env: EnvLike, seed: int | None = None) -> None:
         self._rng = np.random.default_rng(self.seed if self.seed is not None else seed)
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+    def act(self, env: EnvLike, observations: dict[str, Any]) -> dict[str, int]:
         agents = list(observations)
         if not self.masked:
             draws = self._rng.integers(0, NUM_ACTIONS, size=len(agents))

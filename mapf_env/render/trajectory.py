@@ -23,6 +23,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import RenderError
+from mapf_env.types import EnvLike
 
 
 @dataclass
@@ -125,18 +126,18 @@ class TrajectoryLog:
         self.goals: np.ndarray | None = None
 
     @staticmethod
-    def _cells(env: Any) -> tuple[GridMap, np.ndarray, np.ndarray]:
+    def _cells(env: EnvLike) -> tuple[GridMap, np.ndarray, np.ndarray]:
         instance = env.unwrapped.instance()
         return (instance.grid, np.asarray(instance.starts, np.int32).copy(),
                 np.asarray(instance.goals, np.int32).copy())
 
-    def on_reset(self, env: Any) -> None:
+    def on_reset(self, env: EnvLike) -> None:
         self.grid, self.start_positions, self.goals = self._cells(env)
         self.captures = []
         if self.gate is not None:
             self.gate()
 
-    def on_step(self, env: Any, record: Any = None) -> None:
+    def on_step(self, env: EnvLike, record: Any = None) -> None:
         if self.start_positions is None:
             raise RuntimeError("expected on_reset before on_step, found none")
         before = self.captures[-1].positions if self.captures else self.start_positions

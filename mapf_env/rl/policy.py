@@ -30,6 +30,7 @@ import torch
 
 from mapf_env.errors import MapfEnvError
 from mapf_env.policies.base import action_masks
+from mapf_env.types import EnvLike
 
 
 def _observation_window(obs: Any) -> np.ndarray:
@@ -105,14 +106,14 @@ class SB3Policy:
         """The policy of a model zip saved by ``model.save`` (PPO or MaskablePPO)."""
         return cls(load_model(path, device=device), **kwargs)
 
-    def reset(self, env: Any, seed: int | None = None) -> None:
+    def reset(self, env: EnvLike, seed: int | None = None) -> None:
         chosen = self.seed if self.seed is not None else seed
         if chosen is None:
             self._generator.seed()
         else:
             self._generator.manual_seed(int(chosen))
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+    def act(self, env: EnvLike, observations: dict[str, Any]) -> dict[str, int]:
         """One action per agent in ``observations``, from one batched forward pass."""
         agents = list(observations)
         if not agents:
@@ -143,7 +144,7 @@ class SB3Policy:
         return actions.cpu().numpy().astype(np.int64)
 
 
-def _masks(env: Any, observations: dict[str, Any], agents: list[str]) -> np.ndarray:
+def _masks(env: EnvLike, observations: dict[str, Any], agents: list[str]) -> np.ndarray:
     """``(B, 5)`` bool wall masks of ``agents``; straight from the env's positions when it
     exposes them (this package's env), else through :func:`mapf_env.policies.action_masks`."""
     base = getattr(env, "unwrapped", env)

@@ -36,7 +36,7 @@ import numpy as np
 from mapf_env.envs.parallel import MAPFParallelEnv
 from mapf_env.errors import EnvConfigError
 from mapf_env.policies.base import policy_name, reset_policy
-from mapf_env.types import NUM_ACTIONS
+from mapf_env.types import NUM_ACTIONS, EnvLike
 
 SINGLE_ENV_ID = "mapf_env/MAPFSingle-v0"
 
@@ -47,10 +47,10 @@ class WaitPolicy:
     name = "wait"
     last_info = None
 
-    def reset(self, env: Any, seed: int | None = None) -> None:
+    def reset(self, env: EnvLike, seed: int | None = None) -> None:
         return None
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+    def act(self, env: EnvLike, observations: dict[str, Any]) -> dict[str, int]:
         return dict.fromkeys(observations, 0)
 
 
