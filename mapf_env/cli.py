@@ -25,6 +25,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mapf_env.cli_options import add_planning_options as _add_planning_options
 from mapf_env.datasets import add_subparser as add_datasets_subparser
 from mapf_env.errors import MapfEnvError
 from mapf_env.rl import loading as rl_loading  # torch-free: torch loads when a model does
@@ -59,29 +60,6 @@ def _name_list(text: str) -> list[str]:
     if not values:
         raise argparse.ArgumentTypeError(f"expected comma-separated names, found {text!r}")
     return values
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") from exc
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, found {text!r}")
-    return value
-
-
-def _add_planning_options(parser: argparse.ArgumentParser, time_limit: float) -> None:
-    from mapf_env.policies import REPLAN_MODES
-
-    parser.add_argument("--replan", choices=REPLAN_MODES, default="every_step",
-                        help="when experts call the planner (default: every_step, as the thesis)")
-    parser.add_argument("--time-limit", type=_positive_float, default=time_limit,
-                        help=f"seconds per planner call (default: {time_limit:g})")
-    parser.add_argument("--switch", choices=("if_better", "always"), default="if_better",
-                        help="adopt a fresh plan only if it is cheaper than the rest of the "
-                             "current one (default), or always (the thesis's controller "
-                             "literally; can livelock suboptimal planners)")
 
 
 def _write_charts(records: list, out: Path) -> list[Path]:

@@ -100,21 +100,10 @@ def test_import_graph__finds_a_cycle_when_there_is_one():
     assert find_cycles({"a": {"b"}, "b": {"c"}, "c": {"a"}, "d": {"a"}}) == [["a", "b", "c"]]
 
 
-def _in_cbs(cycle: list[str]) -> bool:
-    return all(m.startswith("mapf_env.planners.cbs") for m in cycle)
-
-
 def test_import_graph__has_no_cycles():
-    cycles = [c for c in find_cycles(import_graph()) if not _in_cbs(c)]
+    cycles = find_cycles(import_graph())
     assert not cycles, "import cycles (strongly connected modules):\n" + "\n".join(
         " <-> ".join(c) for c in cycles)
-
-
-@pytest.mark.xfail(reason="issue 13 item 1: cbs_corridor/heuristics/reasoning import cbs's private "
-                          "_Node/_Search/_View; the planners/cbs/ package removes the cycle",
-                   strict=False)
-def test_import_graph__cbs_modules_have_no_cycles():
-    assert not [c for c in find_cycles(import_graph()) if _in_cbs(c)]
 
 
 @pytest.mark.parametrize(("lower", "upper"), [
@@ -124,6 +113,10 @@ def test_import_graph__cbs_modules_have_no_cycles():
     ("mapf_env.policies", "mapf_env.rl"),         # learned models come in through loaders
     ("mapf_env.core", "mapf_env.maps"),
     ("mapf_env.maps", "mapf_env.planners"),
+    ("mapf_env.planners", "mapf_env.ros2"),       # nothing in the core imports ros2/
+    ("mapf_env.envs", "mapf_env.ros2"),
+    ("mapf_env.policies", "mapf_env.ros2"),
+    ("mapf_env.evaluation", "mapf_env.ros2"),
 ])
 def test_import_graph__layers_point_one_way(lower, upper):
     graph = import_graph()

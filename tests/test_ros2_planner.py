@@ -22,7 +22,7 @@ from mapf_env.ros2 import cdr, convert  # noqa: E402
 from mapf_env.ros2 import messages as m  # noqa: E402
 from mapf_env.ros2.client import PlannerClient, RemotePlanner, default_instance_message  # noqa: E402
 from mapf_env.ros2.dds import Node  # noqa: E402
-from mapf_env.scenarios import generate_instance  # noqa: E402
+from mapf_env.maps.scenarios import generate_instance  # noqa: E402
 
 GRID = GridMap.from_ascii("\n".join([
     "..........",

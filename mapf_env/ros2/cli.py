@@ -73,7 +73,8 @@ def cmd_config(args: argparse.Namespace) -> int:
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     """Add ``ros2`` and its commands to the ``mapf-env`` parser."""
-    from mapf_env.cli import _add_planning_options, _positive_float
+    from mapf_env.cli_options import add_planning_options as _add_planning_options
+    from mapf_env.cli_options import positive_float as _positive_float
 
     ros2 = sub.add_parser("ros2", help="the thesis's ROS 2 nodes over DDS (with the ros2 extra)",
                           description="The thesis's planner, simulation and controller nodes, "
@@ -143,10 +144,3 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     config.add_argument("--interface", default=None, metavar="NAME",
                         help="as the nodes' --interface (default: loopback only)")
     config.set_defaults(func=cmd_config)
-
-
-def main(argv: list[str] | None = None) -> int:   # pragma: no cover - python -m entry
-    from mapf_env.cli import main as cli_main
-
-    return cli_main(["ros2", *(argv if argv is not None else sys.argv[1:])])
-
