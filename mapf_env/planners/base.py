@@ -20,7 +20,7 @@ from typing import Any, Literal, Protocol, runtime_checkable
 import numpy as np
 
 from mapf_env.core.instance import Instance
-from mapf_env.core.paths import path_cost
+from mapf_env.core.paths import path_cost, strip_trailing_waits  # noqa: F401 (re-exported)
 from mapf_env.errors import PlannerError
 
 Status = Literal["solved", "timeout", "infeasible", "node_limit"]
