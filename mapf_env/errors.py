@@ -8,7 +8,7 @@ found Y" and name the file and line where one exists.
 from __future__ import annotations
 
 import errno
-from pathlib import Path
+import os
 
 
 class MapfEnvError(ValueError):
@@ -18,7 +18,8 @@ class MapfEnvError(ValueError):
 class _FileError(MapfEnvError):
     """An error located in a file: keeps ``path`` and ``line`` (1-based, or None)."""
 
-    def __init__(self, message: str, *, path: str | Path | None = None, line: int | None = None):
+    def __init__(self, message: str, *, path: str | os.PathLike[str] | None = None,
+                 line: int | None = None) -> None:
         self.path = None if path is None else str(path)
         self.line = line
         self.reason = message
@@ -38,7 +39,7 @@ class MapFormatError(_FileError):
 class _NotFound(_FileError, FileNotFoundError):
     """A named file that exists nowhere; ``errno`` and ``filename`` as ``FileNotFoundError``'s."""
 
-    def __init__(self, message: str, *, path: str | Path | None = None,
+    def __init__(self, message: str, *, path: str | os.PathLike[str] | None = None,
                  line: int | None = None) -> None:
         super().__init__(message, path=path, line=line)
         self.errno = errno.ENOENT

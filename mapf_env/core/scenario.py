@@ -125,12 +125,17 @@ class Scenario:
             rows = rows[:num_agents]
         return rows
 
+    @property
+    def _line_numbers(self) -> np.ndarray:
+        assert self.lines is not None  # __post_init__ fills it
+        return self.lines
+
     def subset(self, rows: np.ndarray) -> Scenario:
         """A scenario with only the given rows (in that order)."""
         rows = np.asarray(rows, dtype=np.int64)
         return Scenario(
             self.buckets[rows], self.starts[rows], self.goals[rows], self.optimal_lengths[rows],
-            self.map_name, self.width, self.height, self.name, self.source, self.lines[rows],
+            self.map_name, self.width, self.height, self.name, self.source, self._line_numbers[rows],
             self.has_version_header, self.version,
         )
 
@@ -172,14 +177,14 @@ class Scenario:
                 f"expected the map size of {grid.name or 'the map'} "
                 f"(width {grid.width}, height {grid.height}), found width {self.width}, "
                 f"height {self.height}",
-                path=self.source, line=int(self.lines[0]) if self.num_agents else None,
+                path=self.source, line=int(self._line_numbers[0]) if self.num_agents else None,
             )
         rows = np.arange(self.num_agents) if rows is None else np.asarray(rows)
         for label, coords in (("start", self.starts), ("goal", self.goals)):
             seen: dict[tuple[int, int], int] = {}
             for r in rows:
                 row, col = int(coords[r, 0]), int(coords[r, 1])
-                line = int(self.lines[r])
+                line = int(self._line_numbers[r])
                 if not grid.in_bounds(row, col):
                     raise ScenarioError(
                         f"expected the {label} inside the {grid.width}x{grid.height} map, found "

@@ -138,7 +138,7 @@ class BatchedMAPFEnv:
         rows = slice(env_index * self.num_agents, (env_index + 1) * self.num_agents)
         self.episode_start[rows] = True
 
-    def reset(self, seed: int | Sequence[int] | None = None) -> np.ndarray:
+    def reset(self, seed: int | Sequence[int | None] | None = None) -> np.ndarray:
         """Start a new episode in every env; returns the observations ``(E*N, 4, S, S)``.
 
         Args:
@@ -168,12 +168,12 @@ class BatchedMAPFEnv:
         self.world.observe(self.observations, env_mask=mask)
         self.world.action_masks(self.action_masks)
 
-    def _seeds(self, seed: int | Sequence[int] | None) -> list[int | None]:
+    def _seeds(self, seed: int | Sequence[int | None] | None) -> list[int | None]:
         if seed is None:
             return [None] * self.num_envs
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             return [int(seed) + e for e in range(self.num_envs)]
-        seeds = list(seed)  # type: ignore[arg-type]
+        seeds = list(seed)
         if len(seeds) != self.num_envs:
             raise EnvConfigError(f"expected {self.num_envs} seeds (one per env), found "
                                  f"{len(seeds)}")

@@ -23,6 +23,7 @@ import csv
 import dataclasses
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -251,17 +252,21 @@ def _encode(value: Any) -> str:
     return str(value)
 
 
-def _decoder(annotation: str):
+def _parse_bool(text: str) -> bool:
+    if text not in ("true", "false"):
+        raise ValueError(f"expected true or false, found {text!r}")
+    return text == "true"
+
+
+def _decoder(annotation: object) -> Callable[[str], Any]:
     kind = str(annotation).replace(" ", "")
     optional = kind.endswith("|None")
     base = kind.removesuffix("|None")
+    parse: Callable[[str], Any]
     if base.startswith(("dict", "list")):
         parse = json.loads
     elif base == "bool":
-        def parse(text: str) -> bool:
-            if text not in ("true", "false"):
-                raise ValueError(f"expected true or false, found {text!r}")
-            return text == "true"
+        parse = _parse_bool
     elif base == "int":
         parse = int
     elif base == "float":

@@ -319,7 +319,8 @@ def evaluate(map: Any, scenarios: Iterable[Any], *, agent_counts: Sequence[int],
                             bar.set_postfix_str(f"{_name_of(scen)} n={n} {policy_name(policy)}")
                             smallest = failed_at.get((s_index, p_index), math.inf)
                             if n > smallest:
-                                record = _not_run(env, policy, seed, scen, selection, n, smallest)
+                                record = _not_run(env, policy, seed, scen, selection, n,
+                                                  int(smallest))
                                 records.append(record)
                                 if on_episode is not None:
                                     on_episode(record)

@@ -23,7 +23,7 @@ import math
 from collections import defaultdict
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, SupportsInt, cast
 
 import numpy as np
 
@@ -153,7 +153,7 @@ def comparison_table(records: Sequence[EpisodeRecord], *, num_scenarios: int | N
     """The thesis's reported results next to ours, one row per robot count."""
     ours: dict[int, dict[str, list[object]]] = defaultdict(dict)
     for row in thesis_rows(records, num_scenarios):
-        ours[int(row[0])][str(row[1])] = row
+        ours[int(cast(SupportsInt, row[0]))][str(row[1])] = row
     headers = ("robots", "CBS (thesis)", "CBS (ours)", "PBS (thesis)", "PBS (ours)")
     rows = []
     for n in sorted(set(THESIS_RESULTS) | set(ours)):

@@ -376,10 +376,12 @@ class Session:
         rest of the previous step's plan (what the robots are following).
         """
         step = self.cursor if step is None else step
-        if step < len(self.plans) and self.plans[step] is not None:
-            plan = self.plans[step]
-        elif 0 < step == len(self.plans) and self.plans[step - 1] is not None:
-            plan = self.plans[step - 1][:, 1:]
+        made = self.plans[step] if step < len(self.plans) else None
+        before = self.plans[step - 1] if 0 < step == len(self.plans) else None
+        if made is not None:
+            plan = made
+        elif before is not None:
+            plan = before[:, 1:]
             if plan.shape[1] == 0 or not np.array_equal(plan[:, 0], self.history[step]):
                 return None  # the env did not execute the plan as made: no honest overlay
         else:

@@ -112,7 +112,8 @@ class WarehouseSpec:
                 raise MapFormatError(
                     f"expected five warehouse parameters (C, R, L, D, A), found {len(numbers)}: "
                     f"{numbers!r}")
-        return cls(*numbers, side=side)
+        columns, rows, length, depth, aisle = numbers
+        return cls(columns, rows, length, depth, aisle, side=side)
 
     @property
     def numbers(self) -> tuple[int, int, int, int, int]:

@@ -156,7 +156,8 @@ def parse_scenario(lines: list[str], path: PathLike | None = None, name: str = "
     goals = np.empty((n, 2), np.int32)
     lengths = np.empty(n, np.float64)
     line_numbers = np.arange(start_index + 1, len(lines) + 1)
-    map_name = width = height = None
+    map_name: str | None = None
+    width = height = 0
     for k in range(n):
         line_no = int(line_numbers[k])
         fields = _split_row(lines[start_index + k], path, line_no)

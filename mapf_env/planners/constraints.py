@@ -173,7 +173,7 @@ def own_rows(constraint: Constraint) -> list[tuple[int, int, int, int, int]]:
         t = constraint.t_lo
         return [(POSITIVE, constraint.loc, -1, t - 1, t - 1),
                 (POSITIVE, constraint.loc2, -1, t, t)]
-    return [tuple(constraint[1:])]
+    return [(constraint.kind, constraint.loc, constraint.loc2, constraint.t_lo, constraint.t_hi)]
 
 
 def agent_constraint_rows(constraints: Iterable[Constraint], agent: int) -> np.ndarray:

@@ -47,7 +47,7 @@ import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
-from mapf_env.planners.base import Deadline, PlannerStats, PlanResult
+from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, Status
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, ROLE_SOFT, PathTable
 from mapf_env.planners.sipp import SIPP, SippResult
 
@@ -106,13 +106,19 @@ class _Node:
     cost: int
     depth: int = 0
 
+    def live(self) -> tuple[list[np.ndarray], list[tuple[int, int]], _Order]:
+        """``(paths, conflicts, order)`` of a node not yet expanded."""
+        assert self.paths is not None and self.conflicts is not None and self.order is not None, \
+            "an expanded node has dropped its paths"
+        return self.paths, self.conflicts, self.order
+
 
 class _Failed(Exception):
     """A SIPP call stopped the whole search (timeout or node budget)."""
 
-    def __init__(self, status: str) -> None:
+    def __init__(self, status: Status) -> None:
         super().__init__(status)
-        self.status = status
+        self.status: Status = status
 
 
 class _Order:
@@ -187,19 +193,21 @@ class _Search:
         self.stats.ll_calls += 1
         self.stats.ll_generated += result.generated
         self.stats.ll_expanded += result.expanded
-        if result.status in ("timeout", "node_limit"):
-            raise _Failed(result.status)
+        if result.status == "timeout":
+            raise _Failed("timeout")
+        if result.status == "node_limit":
+            raise _Failed("node_limit")
         return result
 
     # -- high level ----------------------------------------------------------------------------
     def _root(self) -> _Node:
-        paths: list[np.ndarray | None] = [None] * self.num_agents
+        paths: list[np.ndarray] = []
         role = np.full(self.num_agents, ROLE_IGNORE, dtype=np.int8)
         for agent in range(self.num_agents):
             # no priorities yet: agents planned earlier are only avoided where it costs nothing
             result = self._plan(agent, role)
             assert result.path is not None, "a single agent without obstacles always has a path"
-            paths[agent] = result.path
+            paths.append(result.path)
             self.table.set_path(agent, result.path)
             role[agent] = ROLE_SOFT
         started = time.perf_counter()
@@ -210,10 +218,11 @@ class _Search:
 
     def _child(self, parent: _Node, low: int, high: int) -> _Node | None:
         """Add "``low`` below ``high``" and replan; None if some agent has no path."""
-        order = parent.order.with_pair(low, high)
-        paths = list(parent.paths)
+        parent_paths, parent_conflicts, parent_order = parent.live()
+        order = parent_order.with_pair(low, high)
+        paths = list(parent_paths)
         cost = parent.cost
-        conflicts = list(parent.conflicts)
+        conflicts = list(parent_conflicts)
         queued = self._newly_ordered(order, low, high, conflicts)
         queue = [order.rank(a) for a in queued]
         heapq.heapify(queue)
@@ -266,15 +275,16 @@ class _Search:
         return replan
 
     def _choose(self, node: _Node) -> tuple[int, int]:
+        paths, conflicts, _ = node.live()
         if self.planner.conflict_selection == "latest":
-            return node.conflicts[-1]
-        paths = node.paths
-        return min(node.conflicts, key=lambda c: _first_collision(paths[c[0]], paths[c[1]]))
+            return conflicts[-1]
+        return min(conflicts, key=lambda c: _first_collision(paths[c[0]], paths[c[1]]))
 
     def run(self) -> PlanResult:
         stats = self.stats
         stats.lower_bound = int(self.instance.shortest_path_lengths().sum())
-        status, solution = "infeasible", None
+        status: Status = "infeasible"
+        solution: _Node | None = None
         try:
             started = time.perf_counter()
             root = self._root()
@@ -301,14 +311,14 @@ class _Search:
                 node.paths = node.conflicts = node.order = None  # the children have their own
                 # depth first; the cheaper child on top (ties: the second child, as the C++ code)
                 children = [c for c in (first, second) if c is not None]
-                if len(children) == 2 and first.cost < second.cost:
+                if first is not None and second is not None and first.cost < second.cost:
                     children.reverse()
                 stack.extend(children)
         except _Failed as stop:
             status = stop.status
         return self._result(status, solution)
 
-    def _result(self, status: str, solution: _Node | None) -> PlanResult:
+    def _result(self, status: Status, solution: _Node | None) -> PlanResult:
         stats = self.stats
         stats.runtime_s = self.deadline.elapsed()
         stats.phase_s["path_finding"] = self.time_sipp
@@ -320,7 +330,7 @@ class _Search:
             stats.extra["proof"] = "priority tree exhausted"
         if solution is None:
             return PlanResult(status, [], stats)
-        paths = [np.asarray(p, dtype=np.int32) for p in solution.paths]
+        paths = [np.asarray(p, dtype=np.int32) for p in solution.live()[0]]
         stats.sum_of_costs = _cost(paths)
         stats.makespan = max((len(p) - 1 for p in paths), default=0)
         stats.extra["depth"] = solution.depth

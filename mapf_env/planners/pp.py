@@ -21,7 +21,7 @@ import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
-from mapf_env.planners.base import Deadline, PlannerStats, PlanResult
+from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, Status
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, PathTable
 from mapf_env.planners.sipp import SIPP
 
@@ -91,7 +91,7 @@ class PrioritizedPlanner:
         stats.lower_bound = int(instance.shortest_path_lengths().sum())
         sipp = SIPP(instance, max_nodes=self.max_ll_nodes)
         order = self.initial_order(instance, rng)
-        status = "infeasible"
+        status: Status = "infeasible"
         paths: list[np.ndarray] = []
         for attempt in range(self.restarts + 1):
             if attempt > 0:
@@ -120,7 +120,7 @@ class PrioritizedPlanner:
 
 
 def _attempt(instance: Instance, sipp: SIPP, order: np.ndarray, deadline: Deadline,
-             stats: PlannerStats) -> tuple[str, list[np.ndarray], int]:
+             stats: PlannerStats) -> tuple[Status, list[np.ndarray], int]:
     """One pass in ``order``: ``(status, paths, failed agent or -1)``."""
     n = instance.num_agents
     table = PathTable(instance.grid.num_cells, n,
@@ -134,11 +134,13 @@ def _attempt(instance: Instance, sipp: SIPP, order: np.ndarray, deadline: Deadli
         stats.ll_calls += 1
         stats.ll_generated += result.generated
         stats.ll_expanded += result.expanded
-        if result.status in ("timeout", "node_limit"):
-            return result.status, [], agent
+        if result.status == "timeout":
+            return "timeout", [], agent
+        if result.status == "node_limit":
+            return "node_limit", [], agent
         if result.path is None:
             return "infeasible", [], agent
         paths[agent] = result.path
         table.set_path(agent, result.path)
         role[agent] = ROLE_HARD
-    return "solved", paths, -1
+    return "solved", [p for p in paths if p is not None], -1   # every agent planned

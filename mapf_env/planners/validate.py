@@ -164,9 +164,9 @@ def _conflicts(cells_per_agent: list[list[int]], width: int, limit: int) -> list
             if here != there:
                 moves[(here, there)] = agent
         for (here, there), agent in moves.items():
-            other = moves.get((there, here))
-            if other is not None and other < agent:
-                found.append(f"swap conflict: agents {other} and {agent} exchange "
+            back = moves.get((there, here))
+            if back is not None and back < agent:
+                found.append(f"swap conflict: agents {back} and {agent} exchange "
                              f"{_coord(there, width)} and {_coord(here, width)} "
                              f"between t={t} and t={t + 1}")
                 if len(found) >= limit:

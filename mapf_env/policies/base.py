@@ -82,10 +82,10 @@ def reset_policy(policy: Any, env: EnvLike, seed: int | None = None) -> None:
     reset = policy.reset
     try:
         params = inspect.signature(reset).parameters
+        takes_seed = "seed" in params or any(
+            p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
     except (TypeError, ValueError):  # builtins without a signature: try the richer form
-        params = {"seed": None}
-    takes_seed = "seed" in params or any(
-        p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+        takes_seed = True
     if takes_seed:
         reset(env, seed=seed)
     else:

@@ -20,7 +20,7 @@ from typing import Any
 
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import available_planners
-from mapf_env.policies.expert import ExpertPolicy
+from mapf_env.policies.expert import ExpertPolicy, ReplanMode, SwitchRule
 from mapf_env.policies.loaders import load_model_policy
 from mapf_env.policies.random import RandomPolicy
 
@@ -59,8 +59,8 @@ def parse_planner_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name.lower(), options
 
 
-def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60.0,
-                switch: str = "if_better", seed: int | None = None,
+def make_policy(spec: str, *, replan: ReplanMode = "every_step", time_limit: float = 60.0,
+                switch: SwitchRule = "if_better", seed: int | None = None,
                 **planner_options: Any) -> Any:
     """The policy named by ``spec`` (module docstring)."""
     name, options = parse_planner_spec(spec) if not str(spec).lower().endswith(".zip") \

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import sys
+from typing import Any
 
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
@@ -23,7 +24,7 @@ def _headless() -> bool:
     return not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
 
 
-def _import_pygame():
+def _import_pygame() -> Any:
     os.environ.setdefault("PYGAME_HIDE_SUPPORT_PROMPT", "1")
     if _headless():
         os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
@@ -45,9 +46,9 @@ class HumanWindow:
     def __init__(self, title: str = "mapf_env", fps: float | None = None) -> None:
         self.title = title
         self.fps = fps
-        self._pygame = None
-        self._screen = None
-        self._clock = None
+        self._pygame: Any = None   # the pygame module, imported on the first show
+        self._screen: Any = None
+        self._clock: Any = None
 
     @property
     def is_open(self) -> bool:

@@ -190,7 +190,9 @@ def record_demonstrations(map: Any, scen: Any = None, *, num_agents: int | None 
     rng = np.random.default_rng(seed)
     agents = env.possible_agents
     n = len(agents)
-    scale = _obs_scale(obs_radius, env.observation_space(agents[0]).shape[0])
+    shape = env.observation_space(agents[0]).shape
+    assert shape is not None, "the env's observation space is a Box"
+    scale = _obs_scale(obs_radius, shape[0])
     chunks: dict[str, list[np.ndarray]] = {k: [] for k in ("observations", "actions", "masks",
                                                            "rewards", "returns", "episode",
                                                            "step", "agent")}
@@ -346,7 +348,8 @@ def behaviour_cloning(policy: Any, demos: Demonstrations, *, epochs: int = 5,
                     out_of_time = True
                     break
             seen = max(1, min(m, (b + 1) * batch_size))
-            summary = CloningEpoch(epoch, *(sums / seen).tolist(),
+            means = (sums / seen).tolist()
+            summary = CloningEpoch(epoch, means[0], means[1], means[2], means[3],
                                    seconds=time.perf_counter() - t0)
             history.append(summary)
             if on_epoch is not None:

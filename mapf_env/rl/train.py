@@ -210,10 +210,11 @@ def _logger(log_dir: str | None, verbose: int) -> Any:
 
 def build_model(cfg: TrainConfig, venv: Any) -> Any:
     """The PPO (``ppo``, ``bc``, ``bc+ppo``) or MaskablePPO (``maskable-ppo``) model."""
-    kwargs = dict(n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
-                  learning_rate=cfg.learning_rate, ent_coef=cfg.ent_coef, gamma=cfg.gamma,
-                  clip_range=cfg.clip_range, policy_kwargs=default_policy_kwargs(),
-                  seed=cfg.seed, device=cfg.device, verbose=cfg.verbose)
+    kwargs: dict[str, Any] = dict(
+        n_steps=cfg.n_steps, batch_size=cfg.batch_size, n_epochs=cfg.n_epochs,
+        learning_rate=cfg.learning_rate, ent_coef=cfg.ent_coef, gamma=cfg.gamma,
+        clip_range=cfg.clip_range, policy_kwargs=default_policy_kwargs(), seed=cfg.seed,
+        device=cfg.device, verbose=cfg.verbose)
     if cfg.algo == "maskable-ppo":
         from sb3_contrib import MaskablePPO
 

@@ -65,6 +65,7 @@ class MAPFVecEnv(VecEnv):
         rows = batched.num_rows
         self._agents = batched.num_agents
         super().__init__(rows, batched.observation_space, batched.action_space)
+        self._obs_shape: tuple[int, ...] = tuple(batched.observation_space.shape or ())
         self._actions = np.zeros(rows, dtype=np.int64)
         self._row_returns = np.zeros(rows, dtype=np.float64)
         self._row_lengths = np.zeros(rows, dtype=np.int64)
@@ -139,7 +140,7 @@ class MAPFVecEnv(VecEnv):
             for row in np.flatnonzero(restarted).tolist():
                 infos[row].update({"TimeLimit.truncated": False, "dead_padding": True,
                                    "terminal_observation": np.zeros(
-                                       self.observation_space.shape, dtype=np.float32)})
+                                       self._obs_shape, dtype=np.float32)})
         # a row that finished this step is dead from the next one unless its env restarted
         self._was_dead = dead_now & ~b.episode_start
         self._row_returns[self._was_dead] = 0.0
@@ -169,7 +170,7 @@ class MAPFVecEnv(VecEnv):
             return list(range(self.num_envs))
         if isinstance(indices, (int, np.integer)):
             return [int(indices)]
-        return [int(i) for i in indices]  # type: ignore[union-attr]
+        return [int(i) for i in indices]
 
     def get_attr(self, attr_name: str, indices: VecEnvIndices = None) -> list[Any]:
         """``attr_name`` of the batched env, once per requested row."""

@@ -113,7 +113,7 @@ def reorder_deep_first(heap, nodes, meta) -> None:
 
 @nb.njit(cache=True, nogil=True, inline="always")
 def _hash_home(key: int, mask: int) -> int:
-    return ((key * _FIB) >> 32) & mask
+    return int(((key * _FIB) >> 32) & mask)
 
 
 @nb.njit(cache=True, nogil=True)

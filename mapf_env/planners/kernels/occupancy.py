@@ -7,6 +7,7 @@ same table.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import NamedTuple
 
 import numba as nb
@@ -35,17 +36,18 @@ class OccupancyTable(NamedTuple):
                    np.full(num_cells, -1, dtype=np.int32), 0)
 
     @classmethod
-    def from_paths(cls, paths: list[np.ndarray | None], num_cells: int) -> OccupancyTable:
+    def from_paths(cls, paths: Sequence[np.ndarray | None], num_cells: int) -> OccupancyTable:
         """The table of all given paths (``None`` entries are skipped)."""
         agents = np.array([i for i, p in enumerate(paths) if p is not None], dtype=np.int32)
         if agents.size == 0:
             return cls.empty(num_cells)
-        chosen = [paths[i] for i in agents]
+        chosen = [p for p in paths if p is not None]
         lengths = np.array([len(p) for p in chosen], dtype=np.int64)
         offsets = np.zeros(len(chosen) + 1, dtype=np.int64)
         np.cumsum(lengths, out=offsets[1:])
         flat = np.concatenate(chosen).astype(np.int32, copy=False)
-        return cls(*build_occupancy(flat, offsets, agents, num_cells), int(lengths.max()) - 1)
+        start, data, goal_time, goal_agent = build_occupancy(flat, offsets, agents, num_cells)
+        return cls(start, data, goal_time, goal_agent, int(lengths.max()) - 1)
 
 
 @nb.njit(cache=True, nogil=True)
