@@ -173,7 +173,7 @@ class BatchedMAPFEnv:
             return [None] * self.num_envs
         if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
             return [int(seed) + e for e in range(self.num_envs)]
-        seeds = list(seed)
+        seeds = list(seed)  # type: ignore[arg-type]  # bool is excluded above
         if len(seeds) != self.num_envs:
             raise EnvConfigError(f"expected {self.num_envs} seeds (one per env), found "
                                  f"{len(seeds)}")

@@ -16,7 +16,7 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import available_planners
@@ -34,9 +34,9 @@ def _value(text: str) -> Any:
     low = text.lower()
     if low in ("true", "false"):
         return low == "true"
-    for cast in (int, float):
+    for convert in (int, float):
         try:
-            return cast(text)
+            return convert(text)
         except ValueError:
             pass
     return text
@@ -59,8 +59,8 @@ def parse_planner_spec(spec: str) -> tuple[str, dict[str, Any]]:
     return name.lower(), options
 
 
-def make_policy(spec: str, *, replan: ReplanMode = "every_step", time_limit: float = 60.0,
-                switch: SwitchRule = "if_better", seed: int | None = None,
+def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60.0,
+                switch: str = "if_better", seed: int | None = None,
                 **planner_options: Any) -> Any:
     """The policy named by ``spec`` (module docstring)."""
     name, options = parse_planner_spec(spec) if not str(spec).lower().endswith(".zip") \
@@ -81,8 +81,10 @@ def make_policy(spec: str, *, replan: ReplanMode = "every_step", time_limit: flo
             if replan != "every_step":
                 label += f"/{replan}"
         # an option the planner does not take is a PlannerError from make_planner
-        return ExpertPolicy(name, replan=replan, time_limit=time_limit, switch=switch,
-                            seed=seed, name=label, **options, **planner_options)
+        # text from a command line or the GUI; ExpertPolicy rejects unknown modes
+        return ExpertPolicy(name, replan=cast(ReplanMode, replan), time_limit=time_limit,
+                            switch=cast(SwitchRule, switch), seed=seed, name=label, **options,
+                            **planner_options)
     key = str(spec).lower()
     if key == "random":
         return RandomPolicy(seed=seed)

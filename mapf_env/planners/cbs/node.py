@@ -98,7 +98,7 @@ class NodeView:
         """The occupancy table of all paths, built on first use: a node whose bound rises
         when it is evaluated goes back to the open list without needing it."""
         if self._table is None:
-            self._table = OccupancyTable.from_paths(self.paths, self.num_cells)  # type: ignore[arg-type]
+            self._table = OccupancyTable.from_paths(self.paths, self.num_cells)
         return self._table
 
     @property

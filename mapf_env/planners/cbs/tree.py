@@ -117,6 +117,6 @@ def _child_conflicts(ctx: SearchContext, parent: CTNode, view: NodeView, child: 
         paths = list(view.paths)
         for a, p in child.paths.items():
             paths[a] = p
-        table = OccupancyTable.from_paths(paths, ctx.num_cells)  # type: ignore[arg-type]
+        table = OccupancyTable.from_paths(paths, ctx.num_cells)
         fresh = detect_conflicts(paths, replan, table, ctx.num_agents)
     return np.concatenate([old[keep], fresh]) if fresh.size else old[keep]
