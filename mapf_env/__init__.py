@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from mapf_env.core import GridMap, Instance, Scenario, parse_buckets
 from mapf_env.errors import (
@@ -42,7 +42,9 @@ def parallel_env(map: GridMap | str | os.PathLike,
                  reward: RewardSpec | Mapping[str, float] | None = None,
                  action_mask_in_obs: bool = False, sample_agents: bool = False,
                  scenario_kind: str = "random", tile_size: int = 8,
-                 observations: bool = True) -> MAPFParallelEnv:
+                 observations: bool = True, task_mode: str = "one_shot",
+                 goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
+                 tasks: Any = None) -> MAPFParallelEnv:
     """The PettingZoo ``ParallelEnv``; see :class:`mapf_env.envs.MAPFParallelEnv` for arguments."""
     from mapf_env.envs.parallel import MAPFParallelEnv
 
@@ -50,7 +52,9 @@ def parallel_env(map: GridMap | str | os.PathLike,
         map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
         obs_radius=obs_radius, on_goal=on_goal, render_mode=render_mode, reward=reward,
         action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
-        scenario_kind=scenario_kind, tile_size=tile_size, observations=observations)
+        scenario_kind=scenario_kind, tile_size=tile_size, observations=observations,
+        task_mode=task_mode, goals=goals, starts=starts, num_checkpoints=num_checkpoints,
+        tasks=tasks)
 
 
 def env(map: GridMap | str | os.PathLike,
@@ -61,7 +65,9 @@ def env(map: GridMap | str | os.PathLike,
         reward: RewardSpec | Mapping[str, float] | None = None,
         action_mask_in_obs: bool = False, sample_agents: bool = False,
         scenario_kind: str = "random", tile_size: int = 8,
-        observations: bool = True) -> AECEnv:
+        observations: bool = True, task_mode: str = "one_shot",
+        goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
+        tasks: Any = None) -> AECEnv:
     """The AEC env (PettingZoo's standard wrappers around the parallel env; same arguments)."""
     from mapf_env.envs.aec import env as _aec
 
@@ -69,7 +75,9 @@ def env(map: GridMap | str | os.PathLike,
         map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
         obs_radius=obs_radius, on_goal=on_goal, render_mode=render_mode, reward=reward,
         action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
-        scenario_kind=scenario_kind, tile_size=tile_size, observations=observations)
+        scenario_kind=scenario_kind, tile_size=tile_size, observations=observations,
+        task_mode=task_mode, goals=goals, starts=starts, num_checkpoints=num_checkpoints,
+        tasks=tasks)
 
 
 __all__ = [

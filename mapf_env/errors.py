@@ -67,6 +67,11 @@ class MapMismatchWarning(UserWarning):
     """A scenario whose rows name another map than the one it is used with (sizes agree)."""
 
 
+class TaskFileError(_FileError):
+    """A task file (starts and checkpoint sequences, :mod:`mapf_env.maps.taskfile`) that is
+    malformed or does not fit the map."""
+
+
 class InstanceError(MapfEnvError):
     """An :class:`~mapf_env.core.instance.Instance` that is not a valid MAPF instance."""
 
@@ -115,4 +120,5 @@ __all__ = [
     "RenderError",
     "ScenarioError",
     "ScenarioNotFoundError",
+    "TaskFileError",
 ]
