@@ -15,10 +15,10 @@ from mapf_env.cli import main  # noqa: E402
 from mapf_env.evaluation import read_json  # noqa: E402
 from mapf_env.maps import write_map, write_scenario  # noqa: E402
 from mapf_env.maps.generators import warehouse  # noqa: E402
+from mapf_env.maps.scenarios import generate  # noqa: E402
 from mapf_env.ros2 import bag as ros2_bag  # noqa: E402
 from mapf_env.ros2 import interfaces  # noqa: E402
 from mapf_env.ros2 import messages as m  # noqa: E402
-from mapf_env.maps.scenarios import generate  # noqa: E402
 
 AGENTS = 6
 

@@ -19,9 +19,9 @@ import mapf_env  # noqa: E402
 from mapf_env.evaluation import read_json, run_episode  # noqa: E402
 from mapf_env.maps import write_map, write_scenario  # noqa: E402
 from mapf_env.maps.generators import warehouse  # noqa: E402
+from mapf_env.maps.scenarios import generate  # noqa: E402
 from mapf_env.policies import ExpertPolicy  # noqa: E402
 from mapf_env.ros2.bag import read_episode  # noqa: E402
-from mapf_env.maps.scenarios import generate  # noqa: E402
 
 AGENTS = 8
 

@@ -17,12 +17,12 @@ from ros2_helpers import free_domain_id, node_process, stop, wait_for_text  # no
 from mapf_env.core.grid import GridMap  # noqa: E402
 from mapf_env.core.instance import Instance  # noqa: E402
 from mapf_env.errors import MessageError  # noqa: E402
+from mapf_env.maps.scenarios import generate_instance  # noqa: E402
 from mapf_env.planners import validate_solution  # noqa: E402
 from mapf_env.ros2 import cdr, convert  # noqa: E402
 from mapf_env.ros2 import messages as m  # noqa: E402
 from mapf_env.ros2.client import PlannerClient, RemotePlanner, default_instance_message  # noqa: E402
 from mapf_env.ros2.dds import Node  # noqa: E402
-from mapf_env.maps.scenarios import generate_instance  # noqa: E402
 
 GRID = GridMap.from_ascii("\n".join([
     "..........",

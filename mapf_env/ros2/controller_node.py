@@ -32,6 +32,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.errors import MapfEnvError, MessageError
 from mapf_env.ros2 import convert
 from mapf_env.ros2 import messages as m
@@ -227,16 +228,12 @@ class RemoteEnv:
 
 
 def _strip_goal_waits(row: np.ndarray) -> np.ndarray:
-    end = len(row)
-    while end > 1 and row[end - 2] == row[-1]:
-        end -= 1
-    return np.asarray(row[:end], dtype=np.int64)
+    return strip_trailing_waits(row).astype(np.int64)
 
 
 def run_controller(args: argparse.Namespace) -> int:
     """``mapf-env ros2 controller``: one episode over DDS; records and charts into ``--out``."""
-    from mapf_env.cli import _write_charts
-    from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation import plots, run_episode, save_records
     from mapf_env.evaluation.report import episode_table
     from mapf_env.policies import ExpertPolicy
 
@@ -278,6 +275,6 @@ def run_controller(args: argparse.Namespace) -> int:
     print(episode_table([record]))
     out: Path = args.out
     save_records([record], out, stem="episode")
-    charts = _write_charts([record], out)
+    charts = list(plots.write_thesis_charts([record], out).values())
     print(f"records and charts written to {out.resolve()}: " + ", ".join(p.name for p in charts))
     return 0
