@@ -29,7 +29,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -38,6 +38,10 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation.progress import progress_bar
 from mapf_env.evaluation.records import EpisodeRecord, StepRecord
 from mapf_env.policies.base import instance_agents, needs_observations, policy_name, reset_policy
+from mapf_env.types import EnvLike
+
+if TYPE_CHECKING:
+    from mapf_env.render.trajectory import Trajectory
 
 SELECTIONS: tuple[str, ...] = ("first-n", "buckets")
 
@@ -66,7 +70,7 @@ def selection_label(selection: str, num_agents: int) -> str:
 # ---------------------------------------------------------------------------------------------
 # one episode
 # ---------------------------------------------------------------------------------------------
-def _goal_flags(env: Any, infos: dict[str, Any], agents: list[str], index: dict[str, int],
+def _goal_flags(env: EnvLike, infos: dict[str, Any], agents: list[str], index: dict[str, int],
                 previous: np.ndarray) -> np.ndarray:
     """Whether each agent (possible_agents order) is on its goal now.
 
@@ -129,7 +133,7 @@ def _policy_params(policy: Any) -> dict[str, Any]:
     return params
 
 
-def run_episode(env: Any, policy: Any, seed: int | None = None, *,
+def run_episode(env: EnvLike, policy: Any, seed: int | None = None, *,
                 max_planner_failures: int | None = None, scenario: str | None = None,
                 selection: str = "", progress: Any = None,
                 on_reset: Callable[[Any], None] | None = None,
@@ -164,7 +168,7 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
 
 
 @contextlib.contextmanager
-def _observations_for(env: Any, policy: Any) -> Iterator[None]:
+def _observations_for(env: EnvLike, policy: Any) -> Iterator[None]:
     """Let the env build observations exactly when ``policy`` needs them, while it runs."""
     base = env.unwrapped
     wanted = needs_observations(policy)
@@ -179,7 +183,7 @@ def _observations_for(env: Any, policy: Any) -> Iterator[None]:
         base.build_observations = previous
 
 
-def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: int | None,
+def _run_episode(env: EnvLike, policy: Any, seed: int | None, max_planner_failures: int | None,
                  scenario: str | None, selection: str, progress: Any,
                  on_reset: Callable[[Any], None] | None,
                  on_step: Callable[[Any, StepRecord], None] | None) -> EpisodeRecord:
@@ -194,6 +198,8 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
 
     at_goal = first.starts == first.goals
     arrival = np.zeros(len(agents), dtype=np.int64)   # last step at which each agent arrived
+    reached_total = 0
+    has_goals = hasattr(base, "goals_reached")
     steps: list[StepRecord] = []
     failures = 0
     aborted = ""
@@ -213,6 +219,10 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
         info = getattr(policy, "last_info", None)
         step = StepRecord(step=t - 1, action_time_s=t1 - t0, env_step_time_s=t2 - t1,
                           agents_at_goal=on_goal, collisions=collisions, invalid_actions=invalid)
+        if has_goals:
+            total = int(base.goals_reached.sum())
+            step.goals_reached = total - reached_total
+            reached_total = total
         if info is not None:
             step.planner_called = info.planner_called
             step.planner_status = info.planner_status
@@ -238,23 +248,47 @@ def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: 
 
     num_steps = len(steps)
     costs = np.where(at_goal, arrival, num_steps)
+    task_mode = str(getattr(base, "task_mode", "one_shot"))
+    reached = (base.goals_reached if has_goals else at_goal.astype(np.int64)).tolist()
+    success = bool(at_goal.all()) if task_mode != "lifelong" else (truncated and not aborted)
     record = EpisodeRecord(
         policy=policy_name(policy), map_name=first.grid.name,
         scenario=scenario if scenario is not None else first.name.split("@t=")[0],
         num_agents=len(agents), selection=selection, seed=seed,
-        success=bool(at_goal.all()), sum_of_costs=int(costs.sum()),
+        success=success, sum_of_costs=int(costs.sum()),
         makespan=int(costs.max()) if costs.size else 0, num_steps=num_steps,
         terminated=terminated, truncated=truncated, aborted=aborted, wall_time_s=wall,
         action_time_s=float(sum(s.action_time_s for s in steps)),
         planner_time_s=float(sum(s.planner_wall_s for s in steps)),
         env_step_time_s=float(sum(s.env_step_time_s for s in steps)),
         planner_calls=sum(s.planner_called for s in steps), planner_failures=failures,
-        lower_bound_soc=int(first.shortest_path_lengths().sum()),
-        agent_costs=[int(c) for c in costs],
+        lower_bound_soc=_lower_bound(base, first, task_mode),
+        agent_costs=[int(c) for c in costs], task_mode=task_mode,
+        goals_reached=[int(c) for c in reached],
+        throughput=float(sum(reached)) / num_steps if num_steps else 0.0,
         params={**_policy_params(policy), "max_cycles": getattr(base, "max_cycles", None)},
         steps=steps,
     )
     return record
+
+
+def _lower_bound(base: Any, first: Any, task_mode: str) -> int:
+    """Sum over agents of the shortest-path lengths of their legs (start -> checkpoint 0 ->
+    checkpoint 1 ...); the first leg alone in lifelong mode, where sequences never end."""
+    task_state = getattr(base, "task_state", None)
+    if task_state is None or task_mode == "lifelong":
+        return int(first.shortest_path_lengths().sum())
+    tasks = task_state()
+    if tasks.cells.shape[0] == first.num_agents:
+        return int(first.shortest_path_lengths().sum())
+    grid = first.grid
+    total = 0
+    for i in range(first.num_agents):
+        prev = int(first.starts[i])
+        for cell in tasks.checkpoints(i).tolist():
+            total += int(grid.distances(cell)[prev])
+            prev = cell
+    return total
 
 
 # ---------------------------------------------------------------------------------------------
@@ -315,7 +349,8 @@ def evaluate(map: Any, scenarios: Iterable[Any], *, agent_counts: Sequence[int],
                             bar.set_postfix_str(f"{_name_of(scen)} n={n} {policy_name(policy)}")
                             smallest = failed_at.get((s_index, p_index), math.inf)
                             if n > smallest:
-                                record = _not_run(env, policy, seed, scen, selection, n, smallest)
+                                record = _not_run(env, policy, seed, scen, selection, n,
+                                                  int(smallest))
                                 records.append(record)
                                 if on_episode is not None:
                                     on_episode(record)
@@ -337,7 +372,7 @@ def evaluate(map: Any, scenarios: Iterable[Any], *, agent_counts: Sequence[int],
 NOT_RUN = "not run"
 
 
-def _not_run(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
+def _not_run(env: EnvLike, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
              failed_with: int) -> EpisodeRecord:
     """The record of an episode skipped because the policy failed with fewer agents: not a
     success, no steps, ``aborted`` says why (so success rates count it as a failure)."""
@@ -348,7 +383,7 @@ def _not_run(env: Any, policy: Any, seed: int | None, scen: Any, selection: str,
         params={**_policy_params(policy), "max_cycles": getattr(env.unwrapped, "max_cycles", None)})
 
 
-def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
+def _one(env: EnvLike, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
          max_planner_failures: int | None, step_progress: bool) -> EpisodeRecord:
     max_cycles = getattr(env.unwrapped, "max_cycles", None)
     with progress_bar(max_cycles, f"{policy_name(policy)} n={n}", enabled=step_progress,
@@ -356,3 +391,16 @@ def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: 
         return run_episode(env, policy, seed, max_planner_failures=max_planner_failures,
                            scenario=_name_of(scen), selection=selection_label(selection, n),
                            progress=steps_bar)
+
+
+def record_episode(env: EnvLike, policy: Any, seed: int | None = None, **run_kwargs: Any,
+                   ) -> tuple[EpisodeRecord, Trajectory]:
+    """:func:`run_episode` that also returns the episode's
+    :class:`~mapf_env.render.trajectory.Trajectory` (positions and plans per step, for
+    :func:`~mapf_env.render.save_animation` and the GUI's replays)."""
+    from mapf_env.render.trajectory import TrajectoryLog
+
+    log = TrajectoryLog(policy)
+    record = run_episode(env, policy, seed, on_reset=log.on_reset, on_step=log.on_step,
+                         **run_kwargs)
+    return record, log.trajectory(getattr(record, "label", "") or "")

@@ -7,19 +7,23 @@
 * ``"pibt"`` (options ``swap``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
   env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
   plan every step);
+* ``"rhcr"`` (``"rhcr:window=10:period=5"``) -> :class:`ExpertPolicy` with the windowed
+  PBS of :mod:`mapf_env.planners.rhcr` and ``replan="periodic"``;
 * ``"random"`` -> :class:`RandomPolicy`;
-* a path to a saved model (``*.zip``) -> ``mapf_env.rl.SB3Policy.load(path)`` (needs the ``rl``
-  extra and the RL module of this package).
+* a path to a saved model (``*.zip``) -> the loader registered for its suffix
+  (:mod:`mapf_env.policies.loaders`; ``.zip``: ``mapf_env.rl.SB3Policy.load``, needs the ``rl``
+  extra).
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import available_planners
-from mapf_env.policies.expert import ExpertPolicy
+from mapf_env.policies.expert import ExpertPolicy, ReplanMode, SwitchRule
+from mapf_env.policies.loaders import load_model_policy
 from mapf_env.policies.random import RandomPolicy
 
 
@@ -28,31 +32,13 @@ def policy_choices() -> list[str]:
     return [*available_planners(), "random"]
 
 
-def load_model_policy(path: str | Path) -> Any:
-    """A learned policy saved at ``path``, through ``mapf_env.rl.SB3Policy.load``."""
-    path = Path(path)
-    if not path.is_file():
-        raise MapfEnvError(f"expected a saved model file at {path}, found no such file")
-    try:
-        from mapf_env.rl import SB3Policy
-    except ImportError as exc:
-        raise MapfEnvError(
-            f"--policy {path.name}: a saved model requires the rl extra "
-            f"(pip install 'mapf_env[rl]') and mapf_env.rl.SB3Policy, which is not available "
-            f"here ({exc})") from exc
-    loader = getattr(SB3Policy, "load", None)
-    if loader is None:
-        raise MapfEnvError("expected mapf_env.rl.SB3Policy.load(path), found no load method")
-    return loader(path)
-
-
 def _value(text: str) -> Any:
     low = text.lower()
     if low in ("true", "false"):
         return low == "true"
-    for cast in (int, float):
+    for convert in (int, float):
         try:
-            return cast(text)
+            return convert(text)
         except ValueError:
             pass
     return text
@@ -90,6 +76,10 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             raise MapfEnvError(f"expected options of policy 'pibt' among ['swap'], found {unknown}")
         swap = bool({**planner_options, **options}.get("swap", True))
         return PIBTPolicy(swap=swap, seed=seed, name=str(spec) if options else None)
+    if name == "rhcr" and replan == "every_step":
+        # RHCR replans every `period` steps (the planner's option), not every step
+        return ExpertPolicy(name, replan="periodic", time_limit=time_limit, seed=seed,
+                            name=str(spec), **options, **planner_options)
     if name in available_planners():
         label = None
         if options:
@@ -97,8 +87,10 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             if replan != "every_step":
                 label += f"/{replan}"
         # an option the planner does not take is a PlannerError from make_planner
-        return ExpertPolicy(name, replan=replan, time_limit=time_limit, switch=switch,
-                            seed=seed, name=label, **options, **planner_options)
+        # text from a command line or the GUI; ExpertPolicy rejects unknown modes
+        return ExpertPolicy(name, replan=cast(ReplanMode, replan), time_limit=time_limit,
+                            switch=cast(SwitchRule, switch), seed=seed, name=label, **options,
+                            **planner_options)
     key = str(spec).lower()
     if key == "random":
         return RandomPolicy(seed=seed)
