@@ -43,6 +43,7 @@ from mapf_env.core.distance import bfs_fill_many  # noqa: E402
 from mapf_env.core.instance import Instance  # noqa: E402
 from mapf_env.maps import load_map, load_scenario, warehouse  # noqa: E402
 from mapf_env.maps.movingai import write_map, write_scenario  # noqa: E402
+from mapf_env.maps.scenarios import generate  # noqa: E402
 from mapf_env.planners import make_planner, validate_solution  # noqa: E402
 from mapf_env.planners.pibt import (  # noqa: E402
     PIBTScratch,
@@ -51,7 +52,6 @@ from mapf_env.planners.pibt import (  # noqa: E402
     pibt_step,
     update_priorities,
 )
-from mapf_env.scenarios import generate  # noqa: E402
 
 MAP = "warehouse-10-20-10-2-1"
 # issue 12: lacam3 on this machine kind, first N rows of even-1..5, median over the files

@@ -52,7 +52,7 @@ import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
-from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, strip_trailing_waits
+from mapf_env.planners.base import Deadline, PlannerStats, PlanResult
 from mapf_env.planners.lns import LNSRefiner
 from mapf_env.planners.pibt import PIBTScratch, greedy_preferences, pibt_step
 from mapf_env.planners.scatter import Scatter
@@ -188,7 +188,8 @@ class LaCAM:
             if status == "infeasible":
                 stats.extra["proof"] = "every reachable configuration was explored"
             return PlanResult(status, [], stats)  # type: ignore[arg-type]
-        search.consider(search.paths(goal))
+        if goal != search.first_goal or search.tree.g[goal] < search.first_sol:
+            search.consider(search.paths(goal))  # the search improved the first goal path
         paths = search.best_paths
         soc = search.best_soc
         if search.refiner is not None:
@@ -230,6 +231,8 @@ class _Search:
         self.lns_time = 0.0
         self.first_time = 0.0
         self.goal_g_seen = 0
+        self.first_goal = -1
+        self.first_sol = 0
         self.scratch = PIBTScratch(self.neighbors.shape[0], self.n)
         self.prefs = np.empty((self.n, 5), dtype=np.float64)
         self.preset = np.empty(self.n, dtype=np.int32)
@@ -306,7 +309,8 @@ class _Search:
         self.stats.extra["first_solution_s"] = self.first_time
         self.stats.extra["first_sum_of_costs"] = _soc(self.first_paths)
         self.stats.extra["first_sum_of_loss"] = int(self.tree.g[node])
-        self.goal_g_seen = self.tree.g[node]
+        self.goal_g_seen = self.first_sol = self.tree.g[node]
+        self.first_goal = node
         self.consider(self.first_paths)
         if self.planner.anytime and self.planner.refine and self.n > 0:
             self.refiner = LNSRefiner(self.instance, self.first_paths, self.rng)
@@ -427,10 +431,13 @@ class _Search:
                         self.open.append(b)
 
     def paths(self, node: int) -> list[np.ndarray]:
-        """Per-agent paths from the start to ``node`` along parents."""
+        """Per-agent paths from the start to ``node`` along parents, trailing waits cut."""
         chain = []
         while node >= 0:
             chain.append(node)
             node = self.tree.parent[node]
         configs = self.tree.configs[np.array(chain[::-1], dtype=np.int64)]
-        return [strip_trailing_waits(configs[:, i]) for i in range(self.n)]
+        moved = configs != configs[-1]  # (T, N): where each agent is not at its final cell
+        horizon = configs.shape[0]
+        last = np.where(moved.any(axis=0), horizon - 1 - np.argmax(moved[::-1], axis=0), -1)
+        return [configs[: last[i] + 2, i].copy() for i in range(self.n)]

@@ -5,8 +5,8 @@ its start to its goal at most ``margin`` moves longer than its shortest path, ch
 as little as possible with the other agents' guide paths, read as if all agents moved along them
 in lockstep (vertex collisions at the same time step, edge swaps, and passing a cell after the
 agent whose goal it is has arrived there). Agents are planned one after another in a random
-order, and the passes repeat while the total collision count falls (at least two passes), as in
-lacam3. PIBT then prefers, for an agent standing on its guide path, the next cell of that path
+order, and the passes repeat while the total collision count falls by at least ``min_gain``
+(5 %; lacam3 goes on while it falls at all), at least two passes. PIBT then prefers, for an agent standing on its guide path, the next cell of that path
 over its distance-greedy choice (:meth:`Scatter.apply`); off the path the preferences are
 unchanged. This spreads agents over parallel aisles instead of sending them all down the same
 shortest corridor, which is where most of LaCAM's first-solution cost goes on warehouse maps.
@@ -228,12 +228,14 @@ class Scatter:
         rng: planning-order randomness.
         deadline: stop between chunks of agents when it expires (the paths so far are kept).
         max_passes: at most this many passes (None: until the count stops falling).
+        min_gain: after two passes, stop when a pass lowers the collision count by less than
+            this fraction (0: lacam3's rule, repeat while it falls at all).
     """
 
     def __init__(self, neighbors: np.ndarray, dist: np.ndarray, starts: np.ndarray,
                  goals: np.ndarray, *, margin: int = 10, rng: np.random.Generator,
                  deadline: Deadline | None = None, max_passes: int | None = None,
-                 chunk: int = 64) -> None:
+                 min_gain: float = 0.05, chunk: int = 64) -> None:
         n = starts.shape[0]
         num_cells = neighbors.shape[0]
         self.num_cells = num_cells
@@ -277,7 +279,9 @@ class Scatter:
             if expired:
                 break
             best = total
-            if total == 0 or (self.passes >= 2 and total >= last):
+            # lacam3 repeats while the count falls; we also stop once a pass gains < 5 %
+            # (late passes at high density cost a full pass each and change the SOC little)
+            if total == 0 or (self.passes >= 2 and total >= (1.0 - min_gain) * last):
                 break
             if max_passes is not None and self.passes >= max_passes:
                 break
