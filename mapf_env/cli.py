@@ -285,6 +285,13 @@ def _configure_bench_thesis(p: argparse.ArgumentParser) -> None:
                    help="skip the untimed warm-up run (numba compilation)")
     p.add_argument("--out", type=Path, default=Path("mapf_env_thesis"),
                    help="folder for records, tables and charts (default: ./mapf_env_thesis)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="worker processes for the runs (default 0: this process; a sweep, "
+                        "see `bench sweep`)")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS|local",
+                   help="run the runs on Ray (see `bench sweep --help`)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in --out (its sweep.csv)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -299,7 +306,8 @@ def cmd_bench_thesis(args: argparse.Namespace) -> int:
                          max_planner_failures=None if args.keep_going else 1,
                          skip_larger_after_failure=not args.keep_going,
                          warmup=not args.no_warmup, progress=not args.no_progress,
-                         step_progress=not args.no_progress, out=args.out)
+                         step_progress=not args.no_progress, out=args.out,
+                         workers=args.workers, ray=args.ray, resume=args.resume)
     print(f"thesis experiment: {args.map}, {len(args.scen)} scenario(s), protocol "
           f"{args.protocol}, replan {args.replan}, switch {args.switch}, "
           f"{args.time_limit:g} s per call "
@@ -345,6 +353,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "table next to ours and writes the charts.")
     _configure_bench_thesis(thesis)
     thesis.set_defaults(func=cmd_bench_thesis)
+    from mapf_env.evaluation.sweep_cli import add_subparser as add_sweep_subparser
+
+    add_sweep_subparser(bench_sub)
 
     try:
         from mapf_env.datasets import add_subparser

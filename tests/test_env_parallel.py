@@ -11,7 +11,14 @@ from gymnasium.error import ResetNeeded
 import mapf_env
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
-from mapf_env.envs import MAPFParallelEnv, RewardSpec, make, parallel_env, registered_envs
+from mapf_env.envs import (
+    MAPFAECEnv,
+    MAPFParallelEnv,
+    RewardSpec,
+    make,
+    parallel_env,
+    registered_envs,
+)
 from mapf_env.errors import EnvConfigError, InvalidActionError, ScenarioError
 
 CORRIDOR = GridMap.from_ascii(".....\n.@@@.\n.....", name="corridor")
@@ -327,7 +334,9 @@ def test_registry_and_top_level_factories():
     assert isinstance(env, MAPFParallelEnv)
     aec = make("mapf_env/MAPF-v0", map=CORRIDOR, num_agents=2, aec=True)
     aec.reset(seed=0)
-    assert aec.unwrapped.__class__ is MAPFParallelEnv
+    assert aec.unwrapped.__class__ is MAPFAECEnv
+    assert aec.unwrapped.parallel.__class__ is MAPFParallelEnv
+    assert aec.unwrapped.instance().num_agents == 2
     assert isinstance(mapf_env.parallel_env(CORRIDOR, None, num_agents=1), MAPFParallelEnv)
     mapf_env.env(CORRIDOR, None, num_agents=1).reset(seed=1)
     with pytest.raises(EnvConfigError):

@@ -1,9 +1,11 @@
 """The AEC form of the MAPF env and the env registry (``mapf_env/MAPF-v0``).
 
-:func:`env` wraps :class:`~mapf_env.envs.parallel.MAPFParallelEnv` with PettingZoo's
-``parallel_to_aec`` and its standard wrappers (``AssertOutOfBoundsWrapper``,
-``OrderEnforcingWrapper``), as PettingZoo's own environments do. In the AEC form agents act one at
-a time; the moves are resolved together when the last live agent of the cycle has acted.
+:func:`env` (and :func:`raw_env`) build the native AEC env
+:class:`~mapf_env.envs.aec_env.MAPFAECEnv` over a :class:`~mapf_env.envs.parallel.MAPFParallelEnv`:
+agents act one at a time and the moves are resolved together when the last live agent of the
+cycle has acted. It has the semantics of PettingZoo's ``parallel_to_aec`` with the standard
+``AssertOutOfBoundsWrapper`` / ``OrderEnforcingWrapper`` (which it replaced, built in, at several
+times the speed); :func:`pettingzoo_aec_env` still builds that wrapped form, for comparisons.
 
 The registry maps versioned ids to entry points (``"module:attribute"`` strings, imported on
 :func:`make`, as Gymnasium does) so that listing ids stays cheap.
@@ -17,6 +19,7 @@ from typing import Any
 
 from pettingzoo.utils import parallel_to_aec, wrappers
 
+from mapf_env.envs.aec_env import MAPFAECEnv
 from mapf_env.envs.parallel import MAPFParallelEnv
 from mapf_env.errors import EnvConfigError
 
@@ -26,16 +29,22 @@ def parallel_env(*args: Any, **kwargs: Any) -> MAPFParallelEnv:
     return MAPFParallelEnv(*args, **kwargs)
 
 
-def raw_env(*args: Any, **kwargs: Any):
-    """The AEC env without wrappers (``parallel_to_aec`` of the parallel env)."""
-    return parallel_to_aec(MAPFParallelEnv(*args, **kwargs))
+def raw_env(*args: Any, **kwargs: Any) -> MAPFAECEnv:
+    """The native AEC env (its order and bounds checks are built in: the same as :func:`env`)."""
+    return MAPFAECEnv(*args, **kwargs)
 
 
-def env(*args: Any, **kwargs: Any):
-    """The AEC MAPF env with PettingZoo's standard wrappers (same arguments as the parallel env)."""
-    aec = raw_env(*args, **kwargs)
-    aec = wrappers.AssertOutOfBoundsWrapper(aec)
-    return wrappers.OrderEnforcingWrapper(aec)
+def env(*args: Any, **kwargs: Any) -> MAPFAECEnv:
+    """The AEC MAPF env (same arguments as the parallel env)."""
+    return MAPFAECEnv(*args, **kwargs)
+
+
+def pettingzoo_aec_env(*args: Any, **kwargs: Any):
+    """The AEC form this package had before :class:`MAPFAECEnv`: PettingZoo's
+    ``parallel_to_aec`` of the parallel env inside ``AssertOutOfBoundsWrapper`` and
+    ``OrderEnforcingWrapper`` (same semantics, slower; for tests and benchmarks)."""
+    aec = parallel_to_aec(MAPFParallelEnv(*args, **kwargs))
+    return wrappers.OrderEnforcingWrapper(wrappers.AssertOutOfBoundsWrapper(aec))
 
 
 #: env id -> entry point of a factory returning a parallel env.
@@ -84,6 +93,8 @@ def make(env_id: str, *, aec: bool = False, **kwargs: Any):
     par = _load(entry)(**kwargs)
     if not aec:
         return par
+    if isinstance(par, MAPFParallelEnv):
+        return MAPFAECEnv(parallel=par)
     out = wrappers.AssertOutOfBoundsWrapper(parallel_to_aec(par))
     return wrappers.OrderEnforcingWrapper(out)
 

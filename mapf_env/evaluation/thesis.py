@@ -31,7 +31,7 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation import plots
 from mapf_env.evaluation.records import EpisodeRecord, save_records
 from mapf_env.evaluation.report import fmt_seconds, format_table
-from mapf_env.evaluation.runner import NOT_RUN, evaluate, run_episode
+from mapf_env.evaluation.runner import NOT_RUN, run_episode
 
 THESIS_MAP = "warehouse-10-20-10-2-1"
 THESIS_SCENARIOS: tuple[str, ...] = tuple(f"{THESIS_MAP}-even-{k}" for k in range(1, 6))
@@ -84,36 +84,34 @@ def run_thesis(*, map: Any = THESIS_MAP, scenarios: Sequence[Any] = THESIS_SCENA
                max_cycles: int = 512,
                max_planner_failures: int | None = 1, skip_larger_after_failure: bool = True,
                warmup: bool = True, progress: bool = True, step_progress: bool = False,
-               out: str | Path | None = None) -> list[EpisodeRecord]:
+               out: str | Path | None = None, workers: int = 0, ray: str | None = None,
+               resume: bool = False) -> list[EpisodeRecord]:
     """Run the experiment; returns one record per (scenario, robots, planner).
 
-    With ``out``, records are appended to ``out/thesis.csv`` as they finish (a long run that is
-    interrupted keeps what it has) and the JSON, the charts and the table are written at the end
-    (:func:`write_outputs`).
+    The experiment is one sweep (:func:`mapf_env.evaluation.sweep.thesis_config`): ``workers``
+    processes (0: this process, the default) or Ray (``ray``) run its cells, and every finished
+    run is appended to ``out/sweep.csv`` at once (a long run that is interrupted keeps what it
+    has; ``resume=True`` continues it, else the folder's table starts afresh). The records, the
+    JSON, the charts and the table are written at the end (:func:`write_outputs`).
+    ``step_progress`` is kept for callers; the sweep shows one bar over runs.
     """
-    from mapf_env.evaluation.records import write_csv
-    from mapf_env.policies import make_policy
+    import tempfile
 
-    if warmup:
-        warm_up(planners, map, scenarios[0])
-    policies = [make_policy(name, replan=replan, time_limit=time_limit, switch=switch)
-                for name in planners]
-    csv_path = None
-    if out is not None:
-        csv_path = Path(out) / "thesis.csv"
-        csv_path.parent.mkdir(parents=True, exist_ok=True)
-        for stale in (csv_path, csv_path.with_name("thesis_steps.csv")):
-            stale.unlink(missing_ok=True)
+    from mapf_env.evaluation.sweep import TABLE, run_sweep, thesis_config
 
-    def save(record: EpisodeRecord) -> None:
-        if csv_path is not None:
-            write_csv([record], csv_path, append=True)
-
-    records = evaluate(map, scenarios, agent_counts=sorted(agent_counts), policies=policies,
-                       selection=protocol, max_cycles=max_cycles,
-                       max_planner_failures=max_planner_failures,
-                       skip_larger_after_failure=skip_larger_after_failure, progress=progress,
-                       step_progress=step_progress, on_episode=save)
+    config = thesis_config(
+        map=map, scenarios=scenarios, agent_counts=agent_counts, planners=planners,
+        protocol=protocol, time_limit=time_limit, replan=replan, switch=switch,
+        max_cycles=max_cycles, max_planner_failures=max_planner_failures,
+        skip_larger_after_failure=skip_larger_after_failure, warmup=warmup)
+    with tempfile.TemporaryDirectory(prefix="mapf_env_thesis_") as scratch:
+        table_dir = Path(out) if out is not None else Path(scratch)
+        if not resume:
+            for stale in (TABLE, TABLE.replace(".csv", "_steps.csv"), "sweep.parquet"):
+                (table_dir / stale).unlink(missing_ok=True)
+        records = run_sweep(config, table_dir, workers=workers, ray=ray, progress=progress)
+    for record in records:   # the cell key is the sweep's bookkeeping, not a thesis column
+        record.params.pop("cell", None)
     if out is not None:
         write_outputs(records, out, num_scenarios=len(scenarios))
     return records

@@ -1,0 +1,230 @@
+"""The MAPF env in PettingZoo's AEC form, native: agents act one at a time, moves resolve per cycle.
+
+:class:`MAPFAECEnv` holds a :class:`~mapf_env.envs.parallel.MAPFParallelEnv` (its *core*) and
+stores each agent's action as it comes; when the last live agent of a cycle has acted, the core
+steps once with all of them (the step rule, observations, rewards and infos of the parallel env,
+so every option of the core carries over). Between cycles it only does the bookkeeping of the
+AEC protocol, with no per-turn dict rebuilding, which is where PettingZoo's generic
+``parallel_to_aec`` spends its time (``benchmarks/aec_throughput.py``).
+
+The semantics are exactly those of ``OrderEnforcingWrapper(AssertOutOfBoundsWrapper(
+parallel_to_aec(core)))``, the env this module replaced (``tests/test_env_aec.py`` runs both
+side by side and compares every ``last()``, ``agents``, ``agent_selection``, ``rewards`` and
+``infos``):
+
+* Agents act in ``core.agents`` order. ``last()`` returns the current agent's observation, the
+  reward of the last completed cycle (``_cumulative_rewards``), its termination and truncation
+  flags and its infos, all from the last completed cycle (from ``reset`` before the first).
+* ``rewards`` is the last cycle's rewards until the first agent of the next cycle acts, then 0
+  for everyone until that cycle completes.
+* When a cycle ends agents (all at once under ``on_goal="stay"``; the removed ones under
+  ``"remove"``), ``agents`` becomes the core's live agents followed by the ended ones sorted by
+  name (as strings), and each ended agent gets one more turn, in that order, where it must act
+  with ``None`` (PettingZoo's "dead step"), before the live agents go on.
+* The checks of the two wrappers are built in: an action outside ``Discrete(5)`` (or ``None``
+  for a live agent) raises :class:`~mapf_env.errors.InvalidActionError` (the wrapper raised an
+  ``AssertionError``); using the env before ``reset`` raises as the wrapper did; ``step`` with
+  no agents left warns and does nothing.
+
+``unwrapped`` is this env; the core's read-outs (``instance()``, ``grid``, ``positions``,
+``at_goal``, ``num_steps``, ``max_cycles``, ``build_observations``, ...) are reachable on it
+directly and as ``env.parallel``.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from pettingzoo import AECEnv
+from pettingzoo.utils.env import AECIterable, AECIterator
+from pettingzoo.utils.env_logger import EnvLogger
+
+from mapf_env.envs.parallel import MAPFParallelEnv
+from mapf_env.errors import InvalidActionError
+from mapf_env.types import NUM_ACTIONS
+
+#: Attributes that exist only after ``reset`` (reading them before raises AttributeError).
+_AFTER_RESET = frozenset({"rewards", "terminations", "truncations", "infos", "agent_selection",
+                          "agents", "_cumulative_rewards"})
+
+
+class MAPFAECEnv(AECEnv):
+    """The MAPF env as a native PettingZoo ``AECEnv`` (module docstring for the rules).
+
+    Args: those of :class:`~mapf_env.envs.parallel.MAPFParallelEnv`, or ``parallel=`` an
+    existing core (then no other argument).
+    """
+
+    def __init__(self, *args: Any, parallel: MAPFParallelEnv | None = None,
+                 **kwargs: Any) -> None:
+        super().__init__()
+        if parallel is None:
+            parallel = MAPFParallelEnv(*args, **kwargs)
+        elif args or kwargs:
+            raise TypeError("expected either parallel= or the parallel env's arguments, not both")
+        self.parallel = parallel
+        self.metadata = {**parallel.metadata, "is_parallelizable": True}
+        self.render_mode = parallel.render_mode
+        self.possible_agents = parallel.possible_agents
+        self.state_space = parallel.state_space
+        self._has_reset = False
+        self._has_updated = False
+
+    # -- spaces and read-outs of the core --------------------------------------------------------
+    def observation_space(self, agent: str):
+        return self.parallel.observation_space(agent)
+
+    def action_space(self, agent: str):
+        return self.parallel.action_space(agent)
+
+    def __getattr__(self, name: str) -> Any:
+        # only reached for names this object lacks: the AEC state before reset, or a read-out
+        # of the core (instance(), grid, positions, ...)
+        if name in _AFTER_RESET:
+            raise AttributeError(f"{name} cannot be accessed before reset")
+        if name.startswith("_") or name == "parallel":
+            raise AttributeError(name)
+        return getattr(self.parallel, name)
+
+    @property
+    def max_cycles(self) -> int:
+        return self.parallel.max_cycles
+
+    @max_cycles.setter
+    def max_cycles(self, value: int) -> None:
+        self.parallel.max_cycles = value
+
+    @property
+    def build_observations(self) -> bool:
+        return self.parallel.build_observations
+
+    @build_observations.setter
+    def build_observations(self, value: bool) -> None:
+        self.parallel.build_observations = value
+
+    # -- episode --------------------------------------------------------------------------------
+    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
+        self._has_reset = self._has_updated = True
+        self._observations, self.infos = self.parallel.reset(seed=seed, options=options)
+        self.agents = self.parallel.agents[:]
+        self._actions: dict[str, Any] = dict.fromkeys(self.agents)
+        self._start_cycle(self.agents)
+        self.terminations = dict.fromkeys(self.agents, False)
+        self.truncations = dict.fromkeys(self.agents, False)
+        self.rewards = dict.fromkeys(self.agents, 0)
+        self._cumulative_rewards = dict.fromkeys(self.agents, 0)
+        self._skip_agent_selection = None
+
+    def _start_cycle(self, order: list[str]) -> None:
+        self._order = order
+        self._last = len(order) - 1
+        self._turn = 0
+        self.agent_selection = order[0]
+
+    def observe(self, agent: str) -> Any:
+        if not self._has_reset:
+            EnvLogger.error_observe_before_reset()
+        return self._observations[agent]
+
+    def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        agent = self.agent_selection  # before reset: AttributeError, as under the wrapper
+        return (self._observations[agent] if observe else None, self._cumulative_rewards[agent],
+                self.terminations[agent], self.truncations[agent], self.infos[agent])
+
+    def step(self, action: Any) -> None:
+        if not self._has_reset:
+            EnvLogger.error_step_before_reset()
+        self._has_updated = True
+        if not self.agents:
+            EnvLogger.warn_step_after_terminated_truncated()
+            return
+        agent = self.agent_selection
+        if self.terminations[agent] or self.truncations[agent]:
+            if action is not None:
+                raise InvalidActionError(f"expected None as the action of {agent}, which "
+                                         f"has terminated or been truncated, found {action!r}")
+            del self._actions[agent]
+            self._was_dead_step(action)
+            return
+        if action.__class__ is not int or not 0 <= action < NUM_ACTIONS:
+            action = self._check_action(agent, action)
+        self._actions[agent] = action
+        turn = self._turn
+        if turn == self._last:
+            self._end_cycle()
+            return
+        if turn == 0:
+            self.rewards = dict.fromkeys(self.rewards, 0)
+        self._turn = turn + 1
+        self.agent_selection = self._order[turn + 1]
+
+    def _check_action(self, agent: str, action: Any) -> Any:
+        if action is not None and self.parallel.action_space(agent).contains(action):
+            return action
+        raise InvalidActionError(f"expected an action in 0..{NUM_ACTIONS - 1} (wait, up, down, "
+                                 f"left, right) for {agent}, found {action!r}")
+
+    def _end_cycle(self) -> None:
+        core = self.parallel
+        obs, rewards, terminations, truncations, infos = core.step(self._actions)
+        self._observations = obs
+        self.terminations, self.truncations, self.infos = terminations, truncations, infos
+        self.rewards = rewards
+        self._cumulative_rewards = rewards.copy()
+        live = core.agents
+        if len(live) == len(obs):
+            self.agents = live[:]
+        else:  # the ended agents follow the live ones, sorted by name as parallel_to_aec does
+            alive = set(live)
+            self.agents = live + sorted((a for a in obs if a not in alive), key=str)
+        if live:
+            self._start_cycle(live)
+        if len(live) != len(self.agents):  # the core's live agents are never terminated
+            self._deads_step_first()
+
+    def agent_iter(self, max_iter: int = 2**63) -> AECIterable:
+        if not self._has_reset:
+            EnvLogger.error_agent_iter_before_reset()
+        return _Iterable(self, max_iter)
+
+    # -- the rest of the API --------------------------------------------------------------------
+    def state(self) -> np.ndarray:
+        if not self._has_reset:
+            EnvLogger.error_state_before_reset()
+        return self.parallel.state()
+
+    def render(self) -> Any:
+        if not self._has_reset:
+            EnvLogger.error_render_before_reset()
+        return self.parallel.render()
+
+    def close(self) -> None:
+        self.parallel.close()
+
+    def __str__(self) -> str:
+        return str(self.metadata.get("name", type(self).__name__))
+
+    def __getstate__(self) -> dict[str, Any]:
+        return self.__dict__.copy()
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+
+
+class _Iterable(AECIterable):
+    def __iter__(self) -> AECIterator:
+        return _Iterator(self.env, self.max_iter)
+
+
+class _Iterator(AECIterator):
+    """``agent_iter``'s iterator; like the order-enforcing wrapper's, it insists on a step."""
+
+    def __next__(self) -> str:
+        env = self.env
+        if not env.agents or self.iters_til_term <= 0:
+            raise StopIteration
+        self.iters_til_term -= 1
+        assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"
+        env._has_updated = False
+        return env.agent_selection
