@@ -66,6 +66,11 @@ class MapMismatchWarning(UserWarning):
     """A scenario whose rows name another map than the one it is used with (sizes agree)."""
 
 
+class TaskFileError(_FileError):
+    """A task file (starts and checkpoint sequences, :mod:`mapf_env.maps.taskfile`) that is
+    malformed or does not fit the map."""
+
+
 class InstanceError(MapfEnvError):
     """An :class:`~mapf_env.core.instance.Instance` that is not a valid MAPF instance."""
 
@@ -95,6 +100,11 @@ class InvalidActionError(MapfEnvError):
     """
 
 
+class MessageError(MapfEnvError):
+    """A ROS 2 / DDS message (``mapf_env.ros2``) that cannot be decoded or does not describe a
+    valid instance (truncated payload, a robot off the map, duplicate robot ids, ...)."""
+
+
 __all__ = [
     "DatasetError",
     "EnvConfigError",
@@ -104,8 +114,10 @@ __all__ = [
     "MapMismatchWarning",
     "MapNotFoundError",
     "MapfEnvError",
+    "MessageError",
     "PlannerError",
     "RenderError",
     "ScenarioError",
     "ScenarioNotFoundError",
+    "TaskFileError",
 ]
