@@ -25,7 +25,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mapf_env.cli_options import add_planning_options as _add_planning_options
+from mapf_env.datasets import add_subparser as add_datasets_subparser
 from mapf_env.errors import MapfEnvError
+from mapf_env.rl import loading as rl_loading  # torch-free: torch loads when a model does
+from mapf_env.rl.cli import add_train_subparser  # torch loads when the command runs
 
 PROG = "mapf-env"
 
@@ -56,29 +60,6 @@ def _name_list(text: str) -> list[str]:
     if not values:
         raise argparse.ArgumentTypeError(f"expected comma-separated names, found {text!r}")
     return values
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") from exc
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, found {text!r}")
-    return value
-
-
-def _add_planning_options(parser: argparse.ArgumentParser, time_limit: float) -> None:
-    from mapf_env.policies import REPLAN_MODES
-
-    parser.add_argument("--replan", choices=REPLAN_MODES, default="every_step",
-                        help="when experts call the planner (default: every_step, as the thesis)")
-    parser.add_argument("--time-limit", type=_positive_float, default=time_limit,
-                        help=f"seconds per planner call (default: {time_limit:g})")
-    parser.add_argument("--switch", choices=("if_better", "always"), default="if_better",
-                        help="adopt a fresh plan only if it is cheaper than the rest of the "
-                             "current one (default), or always (the thesis's controller "
-                             "literally; can livelock suboptimal planners)")
 
 
 def _write_charts(records: list, out: Path) -> list[Path]:
@@ -115,11 +96,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
     from mapf_env.maps import write_map, write_scenario
     from mapf_env.maps.generators import warehouse
+    from mapf_env.maps.scenarios import generate
     from mapf_env.policies import make_policy
-    from mapf_env.scenarios import generate
 
     grid = warehouse(args.warehouse)
     scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
@@ -226,7 +207,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
     from mapf_env.policies import ExpertPolicy, make_policy
 
     save_animation = _animation_writer(args.render) if args.render else None
@@ -382,18 +363,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     add_sweep_subparser(bench_sub)
 
-    try:
-        from mapf_env.datasets import add_subparser
-    except ImportError:  # pragma: no cover - datasets module missing in a partial install
-        pass
-    else:
-        add_subparser(sub)
-    try:
-        from mapf_env.rl.cli import add_train_subparser
-    except ImportError:  # pragma: no cover - the rl extra (torch, stable-baselines3) is missing
-        pass
-    else:
-        add_train_subparser(sub)
+    add_datasets_subparser(sub)
+    add_train_subparser(sub)
     from mapf_env.gui.app import add_subparser as add_gui_subparser  # PySide6 loads on use
 
     add_gui_subparser(sub)
@@ -417,6 +388,7 @@ def _missing_dependency(exc: ImportError) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mapf-env``; returns the exit code."""
+    rl_loading.register()  # --policy model.zip
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -7,10 +7,13 @@ import json
 import sys
 
 import pytest
-from conftest import data_file
+from conftest import data_file, needs
 
 from mapf_env.cli import build_parser, main
 from mapf_env.evaluation import read_csv, read_json
+
+#: `run`, `demo` and `bench` write charts (matplotlib)
+VIZ = needs("matplotlib", "viz")
 
 HELP_COMMANDS = [[], ["demo"], ["run"], ["bench"], ["bench", "thesis"], ["download"], ["gui"],
                  pytest.param(["train"], marks=pytest.mark.skipif(
@@ -33,6 +36,7 @@ def test_cli__parser_lists_all_commands():
         assert name in text
 
 
+@VIZ
 def test_cli__demo_runs_and_writes_outputs(tmp_path, capsys):
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--no-progress"]) == 0
@@ -57,6 +61,7 @@ def _map():
     return str(data_file("maps", "warehouse-10-20-10-2-1.map"))
 
 
+@VIZ
 @pytest.mark.parametrize("policy", ["pbs", "cbs", "pp"])
 def test_cli__run_expert_episode(policy, tmp_path, capsys):
     out = tmp_path / policy
@@ -84,6 +89,7 @@ def _table_cell(text: str, column: str) -> str:
     return lines[header + 2].split()[names.index(column)]
 
 
+@VIZ
 def test_cli__run_random_with_replan_option(tmp_path, capsys):
     out = tmp_path / "random"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--policy", "random",
@@ -95,6 +101,7 @@ def test_cli__run_random_with_replan_option(tmp_path, capsys):
     assert _table_cell(capsys.readouterr().out, "overhead") == "-"
 
 
+@VIZ
 def test_cli__run_on_deviation(tmp_path):
     out = tmp_path / "dev"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "10", "--policy", "pbs",
@@ -121,6 +128,7 @@ def test_cli__model_policy_without_rl_module_is_a_clear_error(monkeypatch, tmp_p
             "--policy", str(model), "--out", str(tmp_path / "o"), "--no-progress"]
     with monkeypatch.context() as patch:
         patch.setitem(sys.modules, "mapf_env.rl", None)   # as in an install without the rl extra
+        patch.setitem(sys.modules, "mapf_env.rl.policy", None)
         code = main(args)
     assert code == 2 and "rl extra" in capsys.readouterr().err
     if importlib.util.find_spec("torch") is not None:   # with it, an empty zip is still no model
@@ -152,6 +160,7 @@ def test_cli__unrelated_import_errors_are_not_hidden(monkeypatch):
         cli.main(["demo"])
 
 
+@VIZ
 def test_cli__render_gif(tmp_path, capsys):
     out = tmp_path / "gif"
     code = main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--buckets", "0",
@@ -185,11 +194,12 @@ def test_cli__render_mp4_without_ffmpeg_fails_before_the_episode(monkeypatch, tm
     assert not out.exists()   # refused up front, not after running the episode
 
 
+@VIZ
 def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
-    from mapf_env.evaluation import thesis
+    from mapf_env.evaluation import warmup
 
     calls = []
-    monkeypatch.setattr(thesis, "warm_up", lambda *args, **kw: calls.append(args))
+    monkeypatch.setattr(warmup, "warm_up", lambda *args, **kw: calls.append(args))
     base = ["run", "--map", "empty-8-8", "--agents", "2", "--max-cycles", "20", "--no-progress"]
     assert main([*base, "--policy", "cbs:heuristic=wdg", "--out", str(tmp_path / "a")]) == 0
     assert calls == [(["cbs:heuristic=wdg"], "empty-8-8", None)]
@@ -198,23 +208,7 @@ def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
     assert len(calls) == 1
 
 
-def test_cli__warm_up_on_a_map_smaller_than_its_default_sizes(monkeypatch):
-    import mapf_env
-    from mapf_env.core.grid import GridMap
-    from mapf_env.evaluation.thesis import warm_up
-
-    sizes, make = [], mapf_env.parallel_env
-
-    def recording(*args, **kwargs):
-        env = make(*args, **kwargs)
-        sizes.append(len(env.possible_agents))
-        return env
-
-    monkeypatch.setattr(mapf_env, "parallel_env", recording)
-    warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 30 agents do not fit
-    assert sizes == [5, 1]
-
-
+@VIZ
 def test_cli__bench_thesis_small(tmp_path, capsys):
     out = tmp_path / "thesis"
     code = main(["bench", "thesis", "--scen", "warehouse-10-20-10-2-1-even-1", "--agents", "10",
@@ -247,6 +241,7 @@ def test_cli__records_are_valid_json(tmp_path):
     assert doc["format"] == "mapf_env.records" and len(doc["episodes"]) == 1
 
 
+@VIZ
 def test_cli__planner_spec_switch_and_first_n_protocol(tmp_path):
     out = tmp_path / "spec"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5",

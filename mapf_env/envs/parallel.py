@@ -157,12 +157,12 @@ starts=None, num_checkpoints=1, tasks=None)``
 Version History
 ---------------
 * v0: initial release (step rule of DESIGN.md, egocentric 4-channel observations, ``state()``,
-  action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering).
-* v0 (same dynamics): ``observations=False`` / ``build_observations`` to skip observation
-  building in planner-driven episodes.
-* v0 (same dynamics with one goal per agent): checkpoint sequences, ``task_mode`` one-shot /
-  lifelong, goal sources, ``task_state()``, ``goals_reached``, infos ``goal_index`` and
-  ``checkpoints_visited``; the padded distance tables are allocated on the first observation.
+  action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering). Added since, without a
+  change of dynamics for one goal per agent (so still v0): ``observations=False`` /
+  ``build_observations`` to skip observation building in planner-driven episodes; checkpoint
+  sequences, ``task_mode`` one-shot / lifelong, goal sources, ``task_state()``,
+  ``goals_reached``, infos ``goal_index`` and ``checkpoints_visited``; the padded distance tables
+  are allocated on the first observation.
 """
 
 from __future__ import annotations

@@ -251,12 +251,12 @@ def run_cell(config: SweepConfig, cell: Cell) -> EpisodeRecord:
     import mapf_env
     from mapf_env.evaluation.runner import _name_of, run_episode, selection_kwargs, selection_label
 
-    if config.warmup and cell.chain[0::2] not in _WARM:
-        from mapf_env.evaluation.thesis import warm_up
-
-        warm_up([cell.policy], cell.map, cell.scenario)
-        _WARM.add(cell.chain[0::2])
     policy = _make_policy(config, cell)
+    if config.warmup and cell.chain[0::2] not in _WARM:
+        from mapf_env.evaluation.warmup import warm_up
+
+        warm_up([policy], cell.map, cell.scenario)   # a no-op for policies without a planner
+        _WARM.add(cell.chain[0::2])
     env = mapf_env.parallel_env(cell.map, cell.scenario, max_cycles=config.max_cycles,
                                 **selection_kwargs(config.selection, cell.agents),
                                 **dict(config.env))

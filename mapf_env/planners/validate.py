@@ -32,7 +32,9 @@ __all__ = ["agent_cost", "sum_of_costs", "makespan", "validate_solution"]
 def agent_cost(path: Sequence[int]) -> int:
     """The time step at which the agent reaches its goal (``path[-1]``) for the last time.
 
-    Trailing waits are not counted; an agent whose path is only its goal costs 0.
+    Trailing waits are not counted; an agent whose path is only its goal costs 0. (Written
+    here again rather than taken from :mod:`mapf_env.core.paths`: the validator checks what the
+    planners report, so it shares no code with them.)
     """
     cells = [int(c) for c in path]
     if not cells:
@@ -169,9 +171,9 @@ def _conflicts(cells_per_agent: list[list[int]], width: int, limit: int,
             if here != there:
                 moves[(here, there)] = agent
         for (here, there), agent in moves.items():
-            other = moves.get((there, here))
-            if other is not None and other < agent:
-                found.append(f"swap conflict: agents {other} and {agent} exchange "
+            back = moves.get((there, here))
+            if back is not None and back < agent:
+                found.append(f"swap conflict: agents {back} and {agent} exchange "
                              f"{_coord(there, width)} and {_coord(here, width)} "
                              f"between t={t} and t={t + 1}")
                 if len(found) >= limit:

@@ -9,7 +9,8 @@
     record = run_episode(env, policy, on_reset=log.on_reset, on_step=log.on_step)
     save_animation(log, "episode.gif")
 
-:func:`record_episode` does exactly that and returns ``(record, trajectory)``.
+:func:`mapf_env.evaluation.record_episode` does exactly that and returns
+``(record, trajectory)``.
 """
 
 from __future__ import annotations
@@ -22,6 +23,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import RenderError
+from mapf_env.types import EnvLike
 
 
 @dataclass
@@ -124,18 +126,18 @@ class TrajectoryLog:
         self.goals: np.ndarray | None = None
 
     @staticmethod
-    def _cells(env: Any) -> tuple[GridMap, np.ndarray, np.ndarray]:
+    def _cells(env: EnvLike) -> tuple[GridMap, np.ndarray, np.ndarray]:
         instance = env.unwrapped.instance()
         return (instance.grid, np.asarray(instance.starts, np.int32).copy(),
                 np.asarray(instance.goals, np.int32).copy())
 
-    def on_reset(self, env: Any) -> None:
+    def on_reset(self, env: EnvLike) -> None:
         self.grid, self.start_positions, self.goals = self._cells(env)
         self.captures = []
         if self.gate is not None:
             self.gate()
 
-    def on_step(self, env: Any, record: Any = None) -> None:
+    def on_step(self, env: EnvLike, record: Any = None) -> None:
         if self.start_positions is None:
             raise RuntimeError("expected on_reset before on_step, found none")
         before = self.captures[-1].positions if self.captures else self.start_positions
@@ -169,17 +171,6 @@ class TrajectoryLog:
                           plans if any(p is not None for p in plans) else None, name)
 
 
-def record_episode(env: Any, policy: Any, seed: int | None = None, **run_kwargs: Any,
-                   ) -> tuple[Any, Trajectory]:
-    """:func:`mapf_env.evaluation.run_episode` that also returns the :class:`Trajectory`."""
-    from mapf_env.evaluation import run_episode
-
-    log = TrajectoryLog(policy)
-    record = run_episode(env, policy, seed, on_reset=log.on_reset, on_step=log.on_step,
-                         **run_kwargs)
-    return record, log.trajectory(getattr(record, "label", "") or "")
-
-
 def as_trajectory(source: Any, *, grid: GridMap | None = None,
                   goals: np.ndarray | None = None) -> Trajectory | None:
     """A :class:`Trajectory` from ``source`` when it carries positions, else None.
@@ -206,4 +197,4 @@ def as_trajectory(source: Any, *, grid: GridMap | None = None,
     return None
 
 
-__all__ = ["StepCapture", "Trajectory", "TrajectoryLog", "as_trajectory", "record_episode"]
+__all__ = ["StepCapture", "Trajectory", "TrajectoryLog", "as_trajectory"]
