@@ -128,7 +128,8 @@ def test_load_map_and_scenario_fill_the_table(loaded):
     rows = table(loaded)
     assert len(rows) == 5
     assert rows[0] == {"id": "0", "position": "(0,0)", "start": "(0,0)", "goal": "(2,6)",
-                       "step": "0", "last action": "", "heuristic": "8", "bucket": "0"}
+                       "checkpoints": "", "step": "0", "last action": "", "heuristic": "8",
+                       "bucket": "0"}
     assert [r["bucket"] for r in rows] == ["0", "0", "1", "1", "2"]
     assert rows[4]["heuristic"] == "2"  # (0,3) -> (2,3) around nothing: straight down
     assert loaded.step == 0 and loaded.session.last_step == 0
@@ -280,6 +281,63 @@ def test_path_overlay_and_zoom(loaded):
     before = loaded.grid_view.tile_size
     assert loaded.zoom_in() > before
     assert loaded.zoom_out() == before
+
+
+# -- checkpoints (issue 14): a stand-in for env.unwrapped.task_state() -------------------------
+def with_checkpoints(session, monkeypatch):
+    """Give every run's env a duck-typed ``task_state()``: robot i's checkpoints are its start and
+    its goal, visited in order when it stands on them (the start at once)."""
+    from types import SimpleNamespace
+
+    real_new_env = session.new_env
+
+    def new_env():
+        env = real_new_env()
+        inst = session.instance
+        n = inst.num_agents
+        cells = np.stack([inst.starts, inst.goals], axis=1).reshape(-1).astype(np.int32)
+        cursor = np.zeros(n, np.int32)
+
+        def task_state():
+            here = env.unwrapped.instance().starts
+            for i in range(n):
+                while cursor[i] < 2 and cells[2 * i + cursor[i]] == here[i]:
+                    cursor[i] += 1
+            return SimpleNamespace(cells=cells, offsets=np.arange(0, 2 * n + 1, 2, dtype=np.int32),
+                                   cursor=cursor.copy())
+
+        env.task_state = task_state
+        return env
+
+    monkeypatch.setattr(session, "new_env", new_env)
+
+
+def test_checkpoints_are_drawn_and_listed(loaded, monkeypatch, tmp_path):
+    from mapf_env.render.frame import GOAL_COLOR, SELECTED_COLOR
+
+    with_checkpoints(loaded.session, monkeypatch)
+    assert run_steps(loaded, 1) == 1
+    loaded.jump_to(0)
+    assert {r["checkpoints"] for r in table(loaded)} == {"1/2"}   # the starts: visited at once
+    assert loaded.grid_view.canvas.checkpoints is not None
+    assert loaded.start()
+    assert wait_until(lambda: loaded.session.record is not None and not loaded.run.playing, 60)
+    rows = table(loaded)
+    assert {r["checkpoints"] for r in rows} == {"2/2"}
+    assert all(r["position"] == r["goal"] for r in rows)
+    assert sum(int(r["step"]) for r in rows) == loaded.session.record.sum_of_costs
+
+    def start_centre():
+        pixels, origin = loaded.grid_view.canvas.frame()
+        ts = loaded.grid_view.canvas.renderer.tile_size
+        return tuple(pixels[ts // 2 - origin.y(), ts // 2 - origin.x()])  # robot 0's start (0,0)
+
+    assert start_centre() == GOAL_COLOR          # visited: the red dot
+    loaded.select_robot(0)
+    assert start_centre() == SELECTED_COLOR      # the selected robot's checkpoints: highlighted
+    out = tmp_path / "checkpoints.gif"
+    assert loaded.export_animation(out, substeps=2, tile_size=12)
+    assert loaded.session.trajectory().tasks is not None
 
 
 # -- bad input changes nothing ------------------------------------------------------------------

@@ -16,6 +16,8 @@ from mapf_env.render import frame as basic
 from mapf_env.render import scene
 from mapf_env.render.animation import (
     AnimationDependencyError,
+    MIN_TILE,
+    default_substeps,
     default_tile_size,
     iter_frames,
     save_animation,
@@ -229,7 +231,8 @@ def test_gif_merges_a_standstill_step_but_keeps_the_timing(grid, tmp_path):
     cells = [grid.cell_ids(np.array([[0, c]])) for c in (0, 1, 1, 2)]  # step 1: a wait
     traj = Trajectory(grid, np.array(cells), cells[-1])
     out = tmp_path / "wait.gif"
-    count = save_animation(traj, out, substeps=5, fps=10, tile_size=10, hold_last_s=0.0)
+    count = save_animation(traj, out, substeps=5, fps=10, tile_size=10, hold_last_s=0.0,
+                           counter=False)  # the counter would tell step 1 from step 2
     assert count == 16
     n_frames, durations = gif_frames(out)
     assert n_frames == count - 5  # the standstill's 5 identical frames join frame 5
@@ -291,7 +294,7 @@ def test_mp4_pipes_even_sized_raw_frames_to_ffmpeg(grid, tmp_path, monkeypatch):
     monkeypatch.setenv("PATH", str(tmp_path))
     traj = line_trajectory(grid)
     count = save_animation(traj, tmp_path / "x.mp4", substeps=3, fps=12, tile_size=5,
-                           hold_last_s=0.5)
+                           hold_last_s=0.5, counter=False)
     height, width = 3 * 5 + 1, 5 * 5 + 1  # padded to even sizes
     received = (tmp_path / "ffmpeg.bytes").stat().st_size
     assert received == (count + 6) * height * width * 3  # + 0.5 s hold at 12 fps
@@ -302,7 +305,64 @@ def test_mp4_pipes_even_sized_raw_frames_to_ffmpeg(grid, tmp_path, monkeypatch):
 def test_default_tile_size_fits_the_longest_side(grid):
     assert default_tile_size(grid) == 32
     big = GridMap.from_passable(np.ones((63, 161), bool))
-    assert default_tile_size(big) == 960 // 161
+    assert default_tile_size(big) == MIN_TILE == 8   # not 960 // 161 = 5: 3-pixel robots
+    huge = GridMap.from_passable(np.ones((40, 500), bool))
+    assert default_tile_size(huge) == 1920 // 500     # within twice the side: smaller tiles
+
+
+def test_default_substeps_bound_the_frames():
+    assert default_substeps(50) == default_substeps(100) == 10   # the thesis's 10
+    assert default_substeps(194) == 5 and default_substeps(10_000) == 2
+
+
+def composited(path: Path) -> list[np.ndarray]:
+    """Every frame of a GIF as a viewer shows it (delta frames laid over the previous ones)."""
+    out = []
+    with Image.open(path) as im:
+        for k in range(im.n_frames):
+            im.seek(k)
+            out.append(np.asarray(im.convert("RGB")))
+    return out
+
+
+def test_gif_delta_frames_show_exactly_the_rendered_frames(grid, tmp_path):
+    traj = line_trajectory(grid)
+    out = tmp_path / "delta.gif"
+    save_animation(traj, out, substeps=3, fps=10, tile_size=12)
+    with Image.open(out) as im:   # frame 0 is a plain palette image: the file's palette
+        palette = Image.new("P", (1, 1))
+        palette.putpalette(im.getpalette())
+
+    def quantized(frame):
+        return np.asarray(Image.fromarray(frame).quantize(palette=palette, dither=0).convert("RGB"))
+
+    rendered = list(iter_frames(traj, substeps=3, tile_size=12, counter=True))
+    shown = composited(out)
+    assert len(shown) == len(rendered)   # every frame differs from the one before
+    for k, (a, b) in enumerate(zip(shown, rendered, strict=True)):
+        assert np.array_equal(a, quantized(b)), f"frame {k} differs"
+    assert np.array_equal(shown[0], rendered[0])   # the sampled states' colours are exact
+    # Later frames store only their changes: each graphic control extension (21 F9 04 flags
+    # delay delay index 00) names index 255 as transparent.
+    data = out.read_bytes()
+    controls = [data[k + 3:k + 8] for k in range(len(data) - 8)
+                if data[k:k + 3] == b"\x21\xf9\x04"]
+    assert len(controls) == len(shown)
+    assert all(c[0] & 1 and c[3] == 255 for c in controls[1:])
+
+
+def test_step_counter_reads_the_state_on_display(grid):
+    traj = line_trajectory(grid)
+    frames = list(iter_frames(traj, substeps=2, tile_size=20, counter=True))
+    plain = list(iter_frames(traj, substeps=2, tile_size=20))
+    scale = 1  # a 100-px frame
+    assert frames[0].shape[0] == plain[0].shape[0] + 7 * scale
+    assert np.array_equal(frames[0][: plain[0].shape[0]], plain[0])   # the map is untouched
+    bar = frames[-1][plain[0].shape[0]:]
+    text = scene.text_mask(f"step {traj.num_steps}/{traj.num_steps}", scale)
+    ink = np.all(bar[scale:scale + 5, 2 * scale:2 * scale + text.shape[1]] == (40, 40, 44), axis=2)
+    assert np.array_equal(ink, text)
+    assert not np.array_equal(frames[2][plain[0].shape[0]:], frames[0][plain[0].shape[0]:])
 
 
 # -- an episode through the evaluator ---------------------------------------------------------

@@ -1,4 +1,4 @@
-"""The centre view: the grid, robots, goals and paths, drawn by :class:`SceneRenderer`.
+"""The centre view: the grid, robots, goals, checkpoints and paths, drawn by :class:`SceneRenderer`.
 
 The widget sits in a scroll area and is as large as the whole map at the current zoom, but each
 paint renders only the cells in the exposed rectangle, so large zoom levels stay cheap. Zoom keeps
@@ -8,6 +8,8 @@ Ctrl + wheel zooms.
 """
 
 from __future__ import annotations
+
+from typing import Any
 
 import numpy as np
 from PySide6.QtCore import QPoint, QRect, QSize, Qt, Signal
@@ -35,6 +37,7 @@ class GridCanvas(QWidget):
         self.headings: np.ndarray | None = None
         self.paths: list | None = None
         self.selected: int | None = None
+        self.checkpoints: Any = None  # the robots' checkpoint sequences, or None
         self.numbers: bool | None = None  # None: the renderer decides by tile size
         self._press: QPoint | None = None
         self._last = QPoint()
@@ -46,7 +49,7 @@ class GridCanvas(QWidget):
     def set_grid(self, grid: GridMap | None, tile_size: int) -> None:
         self.renderer = None if grid is None else SceneRenderer(grid, tile_size)
         self.positions = np.zeros((0, 2))
-        self.goals = self.headings = self.paths = None
+        self.goals = self.headings = self.paths = self.checkpoints = None
         self.selected = None
         self._resize()
 
@@ -56,9 +59,10 @@ class GridCanvas(QWidget):
         self._resize()
 
     def set_scene(self, positions: np.ndarray, goals: np.ndarray | None,
-                  headings: np.ndarray | None, paths: list | None, selected: int | None) -> None:
+                  headings: np.ndarray | None, paths: Any, selected: int | None,
+                  checkpoints: Any = None) -> None:
         self.positions, self.goals, self.headings = positions, goals, headings
-        self.paths, self.selected = paths, selected
+        self.paths, self.selected, self.checkpoints = paths, selected, checkpoints
         self.update()
 
     def _resize(self) -> None:
@@ -82,7 +86,7 @@ class GridCanvas(QWidget):
         if len(self.positions):
             pixels = self.renderer.render(self.positions, self.goals, headings=self.headings,
                                           paths=self.paths, selected=self.selected, window=window,
-                                          numbers=self.numbers)
+                                          numbers=self.numbers, checkpoints=self.checkpoints)
         else:
             pixels = self.renderer.background(window)
         return pixels, QPoint(window[1] * ts, window[0] * ts)

@@ -1,7 +1,7 @@
 """The right and bottom panes: the robot table and the live charts.
 
-:class:`RobotTableModel` shows :meth:`Session.table_rows` (id, position, start, goal, step, last
-action, heuristic, bucket); :class:`RobotTable` sorts by any column and maps its selection back
+:class:`RobotTableModel` shows :meth:`Session.table_rows` (id, position, start, current goal,
+checkpoints visited, step, last action, heuristic, bucket); :class:`RobotTable` sorts by any column and maps its selection back
 to robot ids. :class:`ChartsPanel` draws, with matplotlib's Qt backend, the thesis's two charts —
 planner runtime and sum of costs over the steps, one line per run, points marked — and a third
 tab with the node counts (generated/expanded, high/low level) the thesis named as future work.
@@ -33,7 +33,8 @@ from PySide6.QtWidgets import (
 
 from mapf_env.gui.session import CHART_METRICS, TABLE_COLUMNS, RobotRow, RunSeries
 
-_NUMERIC = {0, 4, 6, 7}  # columns sorted as numbers
+_NUMERIC = {0, 5, 7, 8}  # columns sorted as numbers (id, step, heuristic, bucket)
+_CHECKPOINTS = 4
 
 
 class RobotTableModel(QAbstractTableModel):
@@ -75,8 +76,10 @@ class RobotTableModel(QAbstractTableModel):
                 return float(row.cells()[col])
             if col in (1, 2, 3):
                 return tuple((row.position, row.start, row.goal)[col - 1])
+            if col == _CHECKPOINTS:
+                return tuple(row.checkpoints or (-1, 0))
             return self._cells[index.row()][col]
-        if role == Qt.ItemDataRole.TextAlignmentRole and index.column() in _NUMERIC:
+        if role == Qt.ItemDataRole.TextAlignmentRole and index.column() in _NUMERIC | {_CHECKPOINTS}:
             return int(Qt.AlignmentFlag.AlignRight | Qt.AlignmentFlag.AlignVCenter)
         return None
 

@@ -11,8 +11,8 @@ drive it with plain Python stand-ins:
   has exactly these) whose timeout calls :meth:`RunController.tick`.
 
 Workers come from a factory ``make_worker(run_id, env, policy)``; the window's factory builds an
-:class:`~mapf_env.gui.worker.EpisodeWorker` and connects its signals to :meth:`on_stepped`,
-:meth:`on_finished` and :meth:`on_failed`. The rules:
+:class:`~mapf_env.gui.worker.EpisodeWorker` and connects its signals to :meth:`on_started`,
+:meth:`on_stepped`, :meth:`on_finished` and :meth:`on_failed`. The rules:
 
 * A worker computes a step only when permitted; :attr:`requested` counts the permits whose steps
   have not arrived. While playing the controller keeps the worker up to two steps ahead of the
@@ -278,6 +278,14 @@ class RunController:
         self.abandon()
         for worker in self._retired:
             worker.join(join_s)
+
+    def on_started(self, run_id: int, tasks: Any) -> None:
+        """The run's env was reset: show its checkpoints (if it has any) at step 0."""
+        if run_id != self._run_id or self.session.captures:
+            return
+        self.session.set_start_tasks(tasks)
+        if tasks is not None:
+            self.view.show_step()
 
     def on_stepped(self, run_id: int, capture: Any) -> None:
         if run_id != self._run_id:

@@ -30,6 +30,7 @@ from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
 from mapf_env.core.scenario import Scenario, format_buckets, parse_buckets
 from mapf_env.errors import MapfEnvError, PlannerError, ScenarioError
+from mapf_env.render.checkpoints import Checkpoints
 from mapf_env.render.scene import headings_between
 from mapf_env.render.trajectory import StepCapture, Trajectory
 from mapf_env.types import Action
@@ -52,7 +53,8 @@ CHART_METRICS: dict[str, str] = {
     "ll_expanded": "low-level nodes expanded",
 }
 TABLE_COLUMNS: tuple[str, ...] = (
-    "id", "position", "start", "goal", "step", "last action", "heuristic", "bucket")
+    "id", "position", "start", "goal", "checkpoints", "step", "last action", "heuristic",
+    "bucket")
 
 
 def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60.0) -> Any:
@@ -111,11 +113,15 @@ class RobotRow:
     last_action: str
     heuristic: int
     bucket: int
+    #: ``(visited, total)`` checkpoints, None when the env has no checkpoint state (yet)
+    checkpoints: tuple[int, int] | None = None
 
     def cells(self) -> tuple[str, ...]:
         """The row as the table shows it (:data:`TABLE_COLUMNS` order)."""
+        checkpoints = "" if self.checkpoints is None else "{}/{}".format(*self.checkpoints)
         return (str(self.id), _fmt(self.position), _fmt(self.start), _fmt(self.goal),
-                str(self.step), self.last_action, str(self.heuristic), str(self.bucket))
+                checkpoints, str(self.step), self.last_action, str(self.heuristic),
+                str(self.bucket))
 
 
 def _fmt(cell: tuple[int, int]) -> str:
@@ -138,6 +144,9 @@ class Session:
         self.replan = "every_step"
         self.time_limit = 60.0
         self.max_steps = 256
+        #: extra keyword arguments of ``mapf_env.parallel_env`` for every run (e.g. the task
+        #: options ``task_mode=``, ``goals=``, ``num_checkpoints=``)
+        self.env_options: dict[str, Any] = {}
         self.rows: np.ndarray = np.zeros(0, np.int64)
         self.instance: Instance | None = None
         self.runs: list[RunSeries] = []
@@ -297,7 +306,7 @@ class Session:
             raise ScenarioError("expected a map and an agents file, found "
                                 + ("no map" if self.grid is None else "no agents file"))
         return mapf_env.parallel_env(self.grid, self.scenario.subset(self.rows),
-                                     max_cycles=self.max_steps)
+                                     max_cycles=self.max_steps, **self.env_options)
 
     def clear_history(self) -> None:
         """Back to step 0 of the selection (the current run, if any, is over)."""
@@ -308,6 +317,9 @@ class Session:
         self.headings: list[np.ndarray] = [np.zeros(n, np.int8)]
         self.actions: list[np.ndarray] = [np.zeros(n, np.int8)]
         self.arrivals: list[np.ndarray] = [np.zeros(n, np.int32)]
+        #: checkpoints per state (``env.unwrapped.task_state()``), None where unknown: before the
+        #: run's worker reports its start, or for an env without checkpoints
+        self.tasks: list[Checkpoints | None] = [None]
         self.plans: list[np.ndarray | None] = []
         self.captures: list[StepCapture] = []
         self.cursor = 0
@@ -325,6 +337,17 @@ class Session:
         self.runs.append(self.current_run)
         return self.current_run
 
+    def set_start_tasks(self, tasks: Any) -> None:
+        """The checkpoints of the start state (the run's worker reports them after reset)."""
+        self.tasks[0] = None if tasks is None else Checkpoints.of(tasks, self.num_agents)
+
+    def goals(self, step: int | None = None) -> np.ndarray:
+        """Each robot's current goal at ``step``: its current checkpoint when known, else the
+        scenario's goal."""
+        assert self.instance is not None
+        tasks = self.tasks[self.cursor if step is None else step]
+        return self.instance.goals if tasks is None else tasks.current()
+
     def add_capture(self, capture: StepCapture) -> None:
         """Append one step of the current run to the history."""
         if capture.step != len(self.captures):
@@ -333,7 +356,11 @@ class Session:
         before = self.history[-1]
         after = np.asarray(capture.positions, np.int32)
         t = len(self.history)
-        at_goal = after == self.instance.goals
+        tasks = getattr(capture, "tasks", None)
+        self.tasks.append(None if tasks is None else Checkpoints.of(tasks, self.num_agents))
+        # "at its goal": on its current goal after the step (with checkpoints, a robot that
+        # just visited one is not: its current goal moved on)
+        at_goal = after == self.goals(t)
         arrived = np.where(at_goal & (before != after), t, self.arrivals[-1])
         arrived = np.where(at_goal, arrived, t)
         self.history.append(after)
@@ -394,8 +421,10 @@ class Session:
     def table_rows(self, step: int | None = None) -> list[RobotRow]:
         """The robot table at ``step`` (default: the cursor).
 
+        ``goal``: the robot's current goal (with checkpoints: the current checkpoint);
+        ``checkpoints``: ``visited/total`` of its checkpoint sequence (empty while unknown).
         ``step`` column: the robot's cost so far (DESIGN.md) — the step at which it last arrived
-        at its goal if it is there, else the current step; at the end it sums to the SOC.
+        at its current goal if it is there, else the current step; at the end it sums to the SOC.
         ``heuristic``: the single-agent shortest path length (BFS, 4-connected) start -> goal.
         ``last action``: the move the robot made in the step that led here (``wait`` when it did
         not move, whether it chose to wait or the env stopped it).
@@ -406,34 +435,46 @@ class Session:
         grid = self.instance.grid
         pos = grid.coords(self.history[step])
         starts = grid.coords(self.instance.starts)
-        goals = grid.coords(self.instance.goals)
+        goals = grid.coords(self.goals(step))
         lengths = self.instance.shortest_path_lengths()
         buckets = self.scenario.buckets[self.rows]
         actions = self.actions[step]
         arrivals = self.arrivals[step]
+        tasks = self.tasks[step]
+        done = None if tasks is None else np.minimum(tasks.cursor, tasks.lengths)
         return [RobotRow(i, tuple(pos[i]), tuple(starts[i]), tuple(goals[i]), int(arrivals[i]),
                          Action(int(actions[i])).name.lower() if step else "",
-                         int(lengths[i]), int(buckets[i]))
+                         int(lengths[i]), int(buckets[i]),
+                         None if tasks is None or done is None
+                         else (int(done[i]), int(tasks.lengths[i])))
                 for i in range(self.instance.num_agents)]
 
     def robot_at(self, row: int, col: int, step: int | None = None) -> int | None:
-        """The robot on cell ``(row, col)`` at ``step``, else the robot whose goal it is."""
+        """The robot on cell ``(row, col)`` at ``step``, else the robot whose current goal it
+        is, else a robot with a checkpoint there."""
         if self.instance is None:
             return None
         cell = self.instance.grid.cell_id(row, col)
         hit = np.flatnonzero(self.positions(step) == cell)
         if hit.size:
             return int(hit[0])
-        hit = np.flatnonzero(self.instance.goals == cell)
-        return int(hit[0]) if hit.size else None
+        hit = np.flatnonzero(self.goals(step) == cell)
+        if hit.size:
+            return int(hit[0])
+        tasks = self.tasks[self.cursor if step is None else step]
+        if tasks is None:
+            return None
+        hit = np.flatnonzero(tasks.cells == cell)
+        return int(tasks.owners()[hit[0]]) if hit.size else None
 
     def trajectory(self) -> Trajectory:
         """The run so far (for GIF export)."""
         if self.instance is None:
             raise ScenarioError("expected loaded agents, found none")
         plans = tuple(self.plans) if any(p is not None for p in self.plans) else None
+        tasks = tuple(self.tasks) if all(t is not None for t in self.tasks) else None
         return Trajectory(self.instance.grid, np.stack(self.history), self.instance.goals, plans,
-                          self.current_run.label if self.current_run else "")
+                          self.current_run.label if self.current_run else "", tasks)
 
     def summary(self) -> str:
         """One line for the status bar."""
@@ -441,7 +482,7 @@ class Session:
             return "no map: open a .map file"
         if self.instance is None:
             return f"map {self.grid.name} ({self.grid.width}x{self.grid.height}); open a .scen file"
-        at_goal = int((self.history[self.cursor] == self.instance.goals).sum())
+        at_goal = int((self.history[self.cursor] == self.goals()).sum())
         text = (f"step {self.cursor}/{self.last_step}   {at_goal}/{self.num_agents} robots at "
                 f"goal   buckets {self.bucket_text}")
         if self.record is not None:

@@ -79,6 +79,7 @@ class MainWindow(QMainWindow):
         worker.stepped.connect(self.run.on_stepped)
         worker.finished.connect(self.run.on_finished)
         worker.failed.connect(self.run.on_failed)
+        worker.started.connect(self.run.on_started)
         return worker
 
     def _dock(self, title: str, widget: QWidget, area: Qt.DockWidgetArea, name: str) -> QDockWidget:
@@ -308,10 +309,10 @@ class MainWindow(QMainWindow):
 
     @property
     def selected_goal(self) -> tuple[int, int] | None:
-        """``(row, col)`` of the selected robot's goal (the highlighted square)."""
+        """``(row, col)`` of the selected robot's current goal (the highlighted square)."""
         if self.selected is None or self.session.instance is None:
             return None
-        return self.session.instance.grid.coord(int(self.session.instance.goals[self.selected]))
+        return self.session.instance.grid.coord(int(self.session.goals()[self.selected]))
 
     @property
     def step(self) -> int:
@@ -390,7 +391,8 @@ class MainWindow(QMainWindow):
             if paths is not None and self.path_mode == "selected":
                 paths = {self.selected: paths[self.selected]} if self.selected is not None else None
         canvas.numbers = None if self.controls.numbers_check.isChecked() else False
-        canvas.set_scene(positions, s.instance.goals, headings, paths, self.selected)
+        canvas.set_scene(positions, s.goals(plan_step), headings, paths, self.selected,
+                         s.tasks[plan_step])
 
     def _sync_controls(self) -> None:
         self.controls.sync(self.session, self.run.playing, self.path_mode)
@@ -439,7 +441,6 @@ class MainWindow(QMainWindow):
 
         if self.session.instance is None:
             return self.fail("expected loaded agents to export, found none")
-        kwargs.setdefault("substeps", self.run.substeps)
         kwargs.setdefault("selected", self.selected)
         kwargs.setdefault("paths", self.path_mode != "none")
         try:

@@ -68,11 +68,14 @@ class EpisodeWorker(QObject):
     """One episode of ``policy`` in ``env`` (see the module docstring).
 
     Signals:
+        started(run_id, Checkpoints | None): the env was reset; its checkpoints (None for an
+            env without them).
         stepped(run_id, StepCapture): a step happened.
         finished(run_id, EpisodeRecord): the episode ended.
         failed(run_id, str): the episode raised (the message names the exception).
     """
 
+    started = Signal(int, object)
     stepped = Signal(int, object)
     finished = Signal(int, object)
     failed = Signal(int, str)
@@ -87,6 +90,8 @@ class EpisodeWorker(QObject):
         self._granted = 0
         self._lock = threading.Lock()
         self._thread: threading.Thread | None = None
+        self._log: TrajectoryLog | None = None
+        self._reported_start = False
 
     # -- control (UI thread) ----------------------------------------------------------------------
     def start(self) -> None:
@@ -133,6 +138,10 @@ class EpisodeWorker(QObject):
 
     # -- the episode (worker thread) --------------------------------------------------------------
     def _gate(self) -> None:
+        if not self._reported_start and self._log is not None:  # the first gate: after reset
+            self._reported_start = True
+            if not self._abort.is_set():
+                self.started.emit(self.run_id, self._log.start_tasks)
         while not self._permits.acquire(timeout=0.05):
             if self._abort.is_set():
                 raise _Aborted
@@ -149,6 +158,7 @@ class EpisodeWorker(QObject):
         from mapf_env.evaluation import run_episode
 
         log = TrajectoryLog(self.policy, on_capture=self._on_step, gate=self._gate)
+        self._log = log
         try:
             with cancel_scope(self._abort):  # abort() also ends a running planner call
                 warm_up(self.policy)

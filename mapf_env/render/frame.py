@@ -14,11 +14,13 @@ from __future__ import annotations
 import threading
 from collections import OrderedDict
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import RenderError
+from mapf_env.render.checkpoints import Checkpoints
 from mapf_env.render.colors import (
     AGENT_COLORS,
     BLOCKED_COLOR,
@@ -54,8 +56,8 @@ def renderer_for(grid: GridMap, tile_size: int) -> SceneRenderer:
 def draw_frame(grid: GridMap, positions: np.ndarray | Sequence | None,
                goals: np.ndarray | Sequence | None, *, tile_size: int = 8,
                headings: np.ndarray | Sequence | None = None, paths: Sequence | None = None,
-               selected: int | None = None, agent_ids: np.ndarray | Sequence | None = None
-               ) -> np.ndarray:
+               selected: int | None = None, agent_ids: np.ndarray | Sequence | None = None,
+               checkpoints: Any = None) -> np.ndarray:
     """Draw one frame.
 
     Args:
@@ -70,6 +72,9 @@ def draw_frame(grid: GridMap, positions: np.ndarray | Sequence | None,
             drawn in gold too.
         agent_ids: optional colour index per agent (default ``0..n-1``), so that an agent keeps
             its colour when others are not drawn.
+        checkpoints: optional checkpoint sequences (``env.unwrapped.task_state()``, see
+            :mod:`mapf_env.render.checkpoints`), one per agent drawn — or one per agent of the
+            env, then ``agent_ids`` picks the drawn agents' (the live ones).
 
     Returns:
         ``(H * tile_size, W * tile_size, 3)`` uint8, a fresh array.
@@ -80,9 +85,14 @@ def draw_frame(grid: GridMap, positions: np.ndarray | Sequence | None,
         _check_inside(grid, goals, "goals")
     if selected is not None and not 0 <= int(selected) < len(np.asarray(positions)):
         raise RenderError(f"expected selected in 0..{len(np.asarray(positions)) - 1}, found {selected}")
+    if checkpoints is not None:
+        checkpoints = Checkpoints.of(checkpoints)
+        n = len(np.asarray(positions))
+        if checkpoints.num_agents != n and agent_ids is not None:
+            checkpoints = checkpoints.subset(np.asarray(agent_ids))
     return renderer_for(grid, tile_size).render(
         positions, goals, headings=headings, paths=paths, selected=selected, numbers=False,
-        colour_ids=agent_ids)
+        colour_ids=agent_ids, checkpoints=checkpoints)
 
 
 def _check_inside(grid: GridMap, cells: np.ndarray | Sequence, label: str) -> None:

@@ -11,6 +11,9 @@ any state. Everything is drawn with numpy into an ``(H, W, 3)`` uint8 array:
   vectorised stamp of identical bars per direction;
 * goals are empty red squares, the selected robot's goal a thicker, filled square in the
   highlight colour;
+* checkpoint sequences (several goals per robot, :mod:`mapf_env.render.checkpoints`): pending
+  checkpoints are empty red squares too, visited ones faded with a centre dot, the selected
+  robot's in the highlight colour;
 * robots are anti-aliased circles, one colour per robot from the basic renderer's cycle (which
   leaves out red: red means "goal"), with a dark tick towards the last move's direction and, when a tile is at least
   :data:`NUMBERS_MIN_TILE` pixels, the robot's number.
@@ -25,200 +28,21 @@ block of cells (the GUI renders what is visible at large zoom), with ``(row0, co
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import RenderError
-from mapf_env.render import colors as basic
+from mapf_env.render import sprites as sp
+from mapf_env.render.checkpoints import Checkpoints
+from mapf_env.render.sprites import NUMBERS_MIN_TILE, Palette, stamp, text_mask
 from mapf_env.types import Action
 
 RGB = tuple[int, int, int]
 #: ``(row0, col0, rows, cols)``: the block of cells a frame shows.
 Window = tuple[int, int, int, int]
-
-#: Smallest tile size (pixels) at which robot numbers are drawn.
-NUMBERS_MIN_TILE = 16
-#: Smallest tile size at which heading ticks are drawn (below it they would be one pixel).
-TICKS_MIN_TILE = 6
-#: Smallest tile size at which the background shows grid lines.
-GRID_LINES_MIN_TILE = 8
-
-
-@dataclass(frozen=True)
-class Palette:
-    """Colours of a scene (RGB, 0..255); the defaults are the basic renderer's
-    (:mod:`mapf_env.render.frame`), so a robot has the same colour in every view."""
-
-    free: RGB = basic.FREE_COLOR
-    blocked: RGB = basic.BLOCKED_COLOR
-    grid_line: RGB = (218, 218, 218)
-    goal: RGB = basic.GOAL_COLOR
-    highlight: RGB = basic.SELECTED_COLOR
-    tick: RGB = basic.HEADING_COLOR
-    robots: tuple[RGB, ...] = basic.AGENT_COLORS
-    path_alpha: float = 0.75
-
-    @classmethod
-    def default(cls) -> Palette:
-        return cls()
-
-    def robot(self, index: int) -> RGB:
-        return self.robots[int(index) % len(self.robots)]
-
-
-# -- the 3x5 digit font for robot numbers ---------------------------------------------------------
-_DIGITS = {
-    "0": "111101101101111", "1": "010110010010111", "2": "111001111100111",
-    "3": "111001111001111", "4": "101101111001001", "5": "111100111001111",
-    "6": "111100111101111", "7": "111001001001001", "8": "111101111101111",
-    "9": "111101111001111",
-}
-
-
-def text_mask(text: str, scale: int = 1) -> np.ndarray:
-    """``(5*scale, (4*len-1)*scale)`` bool mask of ``text`` (digits only) in the 3x5 font."""
-    glyphs = []
-    for k, ch in enumerate(text):
-        if ch not in _DIGITS:
-            raise RenderError(f"expected digits only, found {ch!r} in {text!r}")
-        if k:
-            glyphs.append(np.zeros((5, 1), dtype=bool))
-        glyphs.append(np.array([c == "1" for c in _DIGITS[ch]], dtype=bool).reshape(5, 3))
-    mask = np.concatenate(glyphs, axis=1) if glyphs else np.zeros((5, 0), dtype=bool)
-    return np.kron(mask, np.ones((scale, scale), dtype=bool)).astype(bool)
-
-
-# -- sprites -----------------------------------------------------------------------------------
-def _coverage(ts: int, inside, samples: int = 4) -> np.ndarray:
-    """Per-pixel fraction (float32) of a ``ts x ts`` tile where ``inside(y, x)`` holds.
-
-    ``y, x`` are arrays of sample points in tile units (0..1), supersampled for anti-aliasing.
-    """
-    offsets = (np.arange(samples) + 0.5) / samples
-    pix = np.arange(ts)
-    y = (pix[:, None, None, None] + offsets[None, None, :, None]) / ts
-    x = (pix[None, :, None, None] + offsets[None, None, None, :]) / ts
-    y, x = np.broadcast_arrays(y, x)
-    return inside(y, x).mean(axis=(2, 3)).astype(np.float32)
-
-
-class _Sprites:
-    """All sprites for one (tile size, palette); built once, shared by every renderer."""
-
-    def __init__(self, ts: int, palette: Palette) -> None:
-        self.ts = ts
-        free = np.array(palette.free, np.float32)
-        blocked = np.array(palette.blocked, np.float32)
-        free_tile = np.broadcast_to(free, (ts, ts, 3)).copy()
-        if ts >= GRID_LINES_MIN_TILE:
-            free_tile[-1, :] = palette.grid_line
-            free_tile[:, -1] = palette.grid_line
-        self.tiles = np.stack([np.broadcast_to(blocked, (ts, ts, 3)), free_tile]).astype(np.uint8)
-
-        circle = _coverage(ts, lambda y, x: (y - 0.5) ** 2 + (x - 0.5) ** 2 <= 0.38**2)
-        ring = _coverage(ts, lambda y, x: ((y - 0.5) ** 2 + (x - 0.5) ** 2 >= 0.40**2)
-                         & ((y - 0.5) ** 2 + (x - 0.5) ** 2 <= 0.50**2))
-        half = max(0.5 / ts, 0.06)
-        ticks = np.zeros((len(Action), ts, ts), np.float32)
-        if ts >= TICKS_MIN_TILE:
-            # From near the centre to just past the circle's rim, in the move's direction.
-            # From inside the circle to just past its rim, in the move's direction; the inner
-            # end stays clear of the robot number in the middle.
-            for action, inside in (
-                (Action.UP, lambda y, x: (abs(x - 0.5) <= half) & (y >= 0.04) & (y <= 0.24)),
-                (Action.DOWN, lambda y, x: (abs(x - 0.5) <= half) & (y <= 0.96) & (y >= 0.76)),
-                (Action.LEFT, lambda y, x: (abs(y - 0.5) <= half) & (x >= 0.04) & (x <= 0.24)),
-                (Action.RIGHT, lambda y, x: (abs(y - 0.5) <= half) & (x <= 0.96) & (x >= 0.76)),
-            ):
-                ticks[action] = _coverage(ts, inside)
-        colours = np.array(palette.robots, np.float32)  # (k, 3)
-        tick = np.array(palette.tick, np.float32)
-        # robot_rgb[k, heading]: robot colour k with the heading's tick painted over it.
-        t = ticks[None, :, :, :, None]
-        self.robot_rgb = colours[:, None, None, None, :] * (1 - t) + tick * t
-        self.robot_alpha = np.maximum(circle[None], ticks)  # (headings, ts, ts)
-        self.ring = ring
-
-        border = max(1, round(ts / 8))
-        inset = 1 if ts >= 6 else 0
-        self.goal_alpha = _square(ts, inset, border)
-        self.goal_selected_alpha = np.maximum(_square(ts, inset, 2 * border),
-                                              0.35 * _square(ts, inset, ts))
-        self.path_width = max(1, round(ts / 8))
-
-
-def _number_scale(ts: int, digits: int) -> int:
-    """The largest font scale at which ``digits`` digits fit inside a robot (0: none fits).
-
-    Glyphs are 3x5 pixels with a 1-pixel gap; the text may take 72% of the tile's width and half
-    its height, or at scale 1 the tile's width less a pixel either side.
-    """
-    width = 4 * digits - 1
-    scale = min(int(0.72 * ts) // width, (ts // 2) // 5)
-    if scale >= 1:
-        return scale
-    return 1 if width <= ts - 2 else 0
-
-
-def _square(ts: int, inset: int, border: int) -> np.ndarray:
-    """Alpha of a square outline ``border`` pixels thick, ``inset`` pixels inside the tile."""
-    alpha = np.zeros((ts, ts), np.float32)
-    lo, hi = inset, ts - inset
-    alpha[lo:hi, lo:hi] = 1.0
-    b = min(border, (hi - lo) // 2)
-    if hi - lo - 2 * b > 0:
-        alpha[lo + b:hi - b, lo + b:hi - b] = 0.0
-    return alpha
-
-
-_SPRITE_CACHE: dict[tuple[int, Palette], _Sprites] = {}
-_SPRITE_LOCK = threading.Lock()
-
-
-def _sprites(ts: int, palette: Palette) -> _Sprites:
-    key = (ts, palette)
-    sprites = _SPRITE_CACHE.get(key)
-    if sprites is None:
-        sprites = _Sprites(ts, palette)
-        with _SPRITE_LOCK:
-            if len(_SPRITE_CACHE) > 32:  # zooming through many sizes: keep memory bounded
-                _SPRITE_CACHE.clear()
-            sprites = _SPRITE_CACHE.setdefault(key, sprites)
-    return sprites
-
-
-def _stamp(frame: np.ndarray, tops: np.ndarray, lefts: np.ndarray, rgb: np.ndarray,
-           alpha: np.ndarray) -> None:
-    """Alpha-blend sprites into ``frame`` in place, clipped to the frame.
-
-    Args:
-        tops, lefts: ``(k,)`` integer pixel corners.
-        rgb: ``(k, h, w, 3)`` or ``(h, w, 3)`` float colours.
-        alpha: ``(k, h, w)`` or ``(h, w)`` coverage in 0..1.
-
-    Overlapping sprites read the frame as it was before this call; where they overlap, the last
-    one wins (robots only overlap slightly, mid-rotation).
-    """
-    k = tops.shape[0]
-    if k == 0:
-        return
-    h, w = alpha.shape[-2:]
-    rows = np.asarray(tops, np.int64)[:, None, None] + np.arange(h)[None, :, None]
-    cols = np.asarray(lefts, np.int64)[:, None, None] + np.arange(w)[None, None, :]
-    rows, cols = np.broadcast_arrays(rows, cols)
-    alpha = np.broadcast_to(alpha, (k, h, w))
-    rgb = np.broadcast_to(rgb, (k, h, w, 3))
-    keep = ((rows >= 0) & (rows < frame.shape[0]) & (cols >= 0) & (cols < frame.shape[1])
-            & (alpha > 0))
-    r, c = rows[keep], cols[keep]
-    a = alpha[keep][:, None]
-    blended = frame[r, c].astype(np.float32) * (1 - a) + rgb[keep] * a
-    frame[r, c] = np.clip(blended + 0.5, 0, 255).astype(np.uint8)
-
 
 # -- positions --------------------------------------------------------------------------------
 def as_coords(grid: GridMap, positions: np.ndarray | Sequence) -> np.ndarray:
@@ -330,14 +154,14 @@ class SceneRenderer:
     # -- layers --------------------------------------------------------------------------------
     def background(self, window: Window | None = None) -> np.ndarray:
         """A fresh copy of the grid drawing (free light, blocked dark) of ``window``."""
-        sprites = _sprites(self.tile_size, self.palette)
+        sprites = sp.sprites(self.tile_size, self.palette)
         if window is None or tuple(window) == self.full_window():
             if self._background is None:
                 self._background = self._tile(sprites, self.full_window())
             return self._background.copy()
         return self._tile(sprites, self.clip_window(window))
 
-    def _tile(self, sprites: _Sprites, window: Window) -> np.ndarray:
+    def _tile(self, sprites: sp.Sprites, window: Window) -> np.ndarray:
         row0, col0, rows, cols = window
         ts = self.tile_size
         block = self.grid.passable[row0:row0 + rows, col0:col0 + cols].astype(np.intp)
@@ -355,6 +179,7 @@ class SceneRenderer:
         numbers: bool | None = None,
         window: Window | None = None,
         colour_ids: np.ndarray | Sequence | None = None,
+        checkpoints: Any = None,
     ) -> np.ndarray:
         """One frame, ``(H, W, 3)`` uint8.
 
@@ -370,15 +195,25 @@ class SceneRenderer:
             window: render only this block of cells (see the module docstring).
             colour_ids: per robot the index of its colour (default: its position in
                 ``positions``), so a robot keeps its colour when others are not drawn.
+            checkpoints: the robots' checkpoint sequences (``env.unwrapped.task_state()`` or
+                any object with its ``cells``/``offsets``/``cursor``, see
+                :mod:`mapf_env.render.checkpoints`): pending ones as empty red squares,
+                visited ones faded with a centre dot, the selected robot's in the highlight
+                colour. ``goals`` defaults to their current goals.
         """
         window = self.full_window() if window is None else self.clip_window(window)
         frame = self.background(window)
-        sprites = _sprites(self.tile_size, self.palette)
+        sprites = sp.sprites(self.tile_size, self.palette)
         origin = np.array(window[:2], np.float64)
         coords = as_coords(self.grid, positions) - origin
         n = coords.shape[0]
         if paths is not None:
             self._draw_paths(frame, sprites, paths, origin)
+        if checkpoints is not None:
+            checkpoints = Checkpoints.of(checkpoints, n)
+            self._draw_checkpoints(frame, sprites, checkpoints, origin, selected)
+            if goals is None:
+                goals = checkpoints.current()
         if goals is not None:
             goal_xy = as_coords(self.grid, goals) - origin
             if goal_xy.shape[0] != n:
@@ -404,11 +239,26 @@ class SceneRenderer:
         idx = np.flatnonzero(vis)
         if selected is not None:
             idx = idx[idx != selected]
-        _stamp(frame, tops[idx], lefts[idx], colour, sprites.goal_alpha)
+        stamp(frame, tops[idx], lefts[idx], colour, sprites.goal_alpha)
         if selected is not None and 0 <= selected < goal_xy.shape[0]:
             s = np.array([selected])
-            _stamp(frame, tops[s], lefts[s], np.array(self.palette.highlight, np.float32),
+            stamp(frame, tops[s], lefts[s], np.array(self.palette.highlight, np.float32),
                    sprites.goal_selected_alpha)
+
+    def _draw_checkpoints(self, frame, sprites, checkpoints: Checkpoints, origin, selected) -> None:
+        """Checkpoint squares (under the goals, which are drawn after them)."""
+        layers = checkpoints.layers(selected)
+        red = np.array(self.palette.goal, np.float32)
+        gold = np.array(self.palette.highlight, np.float32)
+        for key, colour, alpha in (("visited", red, sprites.visited_alpha),
+                                   ("pending", red, sprites.goal_alpha),
+                                   ("selected_visited", gold, sprites.visited_alpha),
+                                   ("selected_pending", gold, sprites.goal_alpha)):
+            cells = layers[key]
+            if cells.size == 0:
+                continue
+            tops, lefts, vis = self._corners(as_coords(self.grid, cells) - origin, frame)
+            stamp(frame, tops[vis], lefts[vis], colour, alpha)
 
     def _draw_robots(self, frame, sprites, coords, headings, selected, colour_ids=None) -> None:
         n = coords.shape[0]
@@ -422,11 +272,11 @@ class SceneRenderer:
         if ids.shape[0] != n:
             raise RenderError(f"expected one colour id per robot ({n}), found {ids.shape[0]}")
         colour_idx = ids[idx] % len(self.palette.robots)
-        _stamp(frame, tops[idx], lefts[idx], sprites.robot_rgb[colour_idx, heads[idx]],
+        stamp(frame, tops[idx], lefts[idx], sprites.robot_rgb[colour_idx, heads[idx]],
                sprites.robot_alpha[heads[idx]])
         if selected is not None and 0 <= selected < n:
             s = np.array([selected])
-            _stamp(frame, tops[s], lefts[s], np.array(self.palette.highlight, np.float32),
+            stamp(frame, tops[s], lefts[s], np.array(self.palette.highlight, np.float32),
                    sprites.ring)
 
     def _draw_numbers(self, frame, sprites, coords) -> None:
@@ -434,7 +284,7 @@ class SceneRenderer:
         tops, lefts, vis = self._corners(coords, frame)
         for i in np.flatnonzero(vis):
             text = str(int(i))
-            scale = _number_scale(ts, len(text))
+            scale = sp.number_scale(ts, len(text))
             if scale == 0:  # a number wider than the tile would hide its neighbours
                 continue
             mask = text_mask(text, scale)
@@ -443,7 +293,7 @@ class SceneRenderer:
             ink = np.full(3, 0.0 if luminance > 150 else 255.0, np.float32)
             top = tops[i] + (ts - mask.shape[0]) // 2
             left = lefts[i] + (ts - mask.shape[1]) // 2
-            _stamp(frame, np.array([top]), np.array([left]), ink, mask.astype(np.float32))
+            stamp(frame, np.array([top]), np.array([left]), ink, mask.astype(np.float32))
 
     def _draw_paths(self, frame, sprites, paths, origin) -> None:
         items = paths.items() if isinstance(paths, Mapping) else enumerate(paths)
@@ -473,7 +323,7 @@ class SceneRenderer:
                 continue
             rgb = np.concatenate(colours[vert])[:, None, None, :]
             alpha = np.full((h, w), self.palette.path_alpha, np.float32)
-            _stamp(frame, lo[:, 0] * ts + offset, lo[:, 1] * ts + offset, rgb, alpha)
+            stamp(frame, lo[:, 0] * ts + offset, lo[:, 1] * ts + offset, rgb, alpha)
 
 
 def render_scene(grid: GridMap, positions, goals=None, *, tile_size: int = 16, **kwargs) -> np.ndarray:

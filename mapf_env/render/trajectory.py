@@ -22,6 +22,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import RenderError
+from mapf_env.render.checkpoints import Checkpoints
 
 
 @dataclass
@@ -36,6 +37,8 @@ class StepCapture:
         record: the evaluator's :class:`~mapf_env.evaluation.StepRecord` of the step (timings,
             planner status and statistics).
         done: no agent is live after the step.
+        tasks: the checkpoints after the step (:class:`~mapf_env.render.checkpoints.Checkpoints`
+            of ``env.unwrapped.task_state()``), None for an env without them.
     """
 
     step: int
@@ -43,6 +46,7 @@ class StepCapture:
     plan: np.ndarray | None = None
     record: Any = None
     done: bool = False
+    tasks: Checkpoints | None = None
 
 
 @dataclass(frozen=True, eq=False)
@@ -57,6 +61,8 @@ class Trajectory:
         plans: optional, one entry per step ``t < T``: the ``(n, L)`` plan cells from state ``t``
             on (column 0 = state ``t``), or None.
         name: a label.
+        tasks: optional, one entry per state (``T + 1``): the checkpoints then
+            (:class:`~mapf_env.render.checkpoints.Checkpoints`), drawn in every frame.
     """
 
     grid: GridMap
@@ -64,6 +70,7 @@ class Trajectory:
     goals: np.ndarray
     plans: tuple[np.ndarray | None, ...] | None = None
     name: str = ""
+    tasks: tuple[Checkpoints | None, ...] | None = None
 
     def __post_init__(self) -> None:
         positions = np.asarray(self.positions, dtype=np.int32)
@@ -81,6 +88,9 @@ class Trajectory:
         if self.plans is not None and len(self.plans) != positions.shape[0] - 1:
             raise RenderError(f"expected one plan entry per step ({positions.shape[0] - 1}), "
                              f"found {len(self.plans)}")
+        if self.tasks is not None and len(self.tasks) != positions.shape[0]:
+            raise RenderError(f"expected one task entry per state ({positions.shape[0]}), "
+                              f"found {len(self.tasks)}")
         object.__setattr__(self, "positions", positions)
         object.__setattr__(self, "goals", goals)
 
@@ -122,6 +132,13 @@ class TrajectoryLog:
         self.grid: GridMap | None = None
         self.start_positions: np.ndarray | None = None
         self.goals: np.ndarray | None = None
+        self.start_tasks: Checkpoints | None = None
+
+    @staticmethod
+    def _tasks(env: Any) -> Checkpoints | None:
+        """The env's checkpoints (``task_state()``), copied; None for an env without them."""
+        task_state = getattr(env.unwrapped, "task_state", None)
+        return None if task_state is None else Checkpoints.of(task_state())
 
     @staticmethod
     def _cells(env: Any) -> tuple[GridMap, np.ndarray, np.ndarray]:
@@ -131,6 +148,7 @@ class TrajectoryLog:
 
     def on_reset(self, env: Any) -> None:
         self.grid, self.start_positions, self.goals = self._cells(env)
+        self.start_tasks = self._tasks(env)
         self.captures = []
         if self.gate is not None:
             self.gate()
@@ -142,7 +160,8 @@ class TrajectoryLog:
         _, positions, _ = self._cells(env)
         done = not env.agents
         capture = StepCapture(step=len(self.captures), positions=positions,
-                              plan=self._plan_from(before), record=record, done=done)
+                              plan=self._plan_from(before), record=record, done=done,
+                              tasks=self._tasks(env))
         self.captures.append(capture)
         if self.on_capture is not None:
             self.on_capture(capture)
@@ -165,8 +184,10 @@ class TrajectoryLog:
             raise RuntimeError("expected on_reset before trajectory(), found none")
         positions = np.stack([self.start_positions] + [c.positions for c in self.captures])
         plans = tuple(c.plan for c in self.captures)
+        tasks = (self.start_tasks, *(c.tasks for c in self.captures))
         return Trajectory(self.grid, positions, self.goals,
-                          plans if any(p is not None for p in plans) else None, name)
+                          plans if any(p is not None for p in plans) else None, name,
+                          tasks if self.start_tasks is not None else None)
 
 
 def record_episode(env: Any, policy: Any, seed: int | None = None, **run_kwargs: Any,
