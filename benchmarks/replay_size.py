@@ -86,8 +86,8 @@ def main() -> int:
     n = save_animation(traj, args.out / "after.gif")
     rows.append(("after", "auto", "auto", "yes", n, args.out / "after.gif",
                  time.perf_counter() - t0))
-    print(f"| export | px/cell | sub-steps | counter | frames rendered | GIF frames | size (MB) "
-          f"| frame (px) | write (s) |")
+    print("| export | px/cell | sub-steps | counter | frames rendered | GIF frames | size (MB) "
+          "| frame (px) | write (s) |")
     print("|---|---|---|---|---|---|---|---|---|")
     for name, tile, sub, counter, n, path, secs in rows:
         with Image.open(path) as im:

@@ -340,6 +340,27 @@ def test_checkpoints_are_drawn_and_listed(loaded, monkeypatch, tmp_path):
     assert loaded.session.trajectory().tasks is not None
 
 
+def test_lifelong_random_goals_through_the_env(loaded):
+    """The real env's task_state(): generated goals keep coming, the table follows them."""
+    assert loaded.set_task_options("lifelong", "random", 2)
+    assert loaded.set_policy("PBS")
+    assert run_steps(loaded, 8) == 8
+    s = loaded.session
+    assert all(t is not None for t in s.tasks) and s.tasks[-1].mode == "lifelong"
+    grid = s.instance.grid
+    last = s.tasks[-1]
+    counts = list(zip(last.cursor, last.lengths, strict=True))
+    for row, goal, (done, total) in zip(table(loaded), grid.coords(last.current()), counts,
+                                        strict=True):
+        assert row["goal"] == f"({goal[0]},{goal[1]})"
+        assert row["checkpoints"] == f"{done}/{total}" and total >= 2
+    assert loaded.grid_view.canvas.checkpoints is s.tasks[-1]
+    assert not loaded.set_task_options("lifelong", None)   # a scenario's goals would not follow
+    assert "generated goals" in loaded.last_error
+    assert not loaded.set_task_options("sometimes")
+    assert s.env_options["task_mode"] == "lifelong"       # unchanged by the refused calls
+
+
 # -- bad input changes nothing ------------------------------------------------------------------
 def test_bad_map_file_leaves_state_and_shows_message(loaded, tmp_path):
     grid, scen, n = loaded.session.grid, loaded.session.scenario, loaded.session.num_agents
@@ -464,8 +485,10 @@ def test_command_line_options_go_through_the_window_methods(window, files):
     map_path, scen_path = files
     args = build_parser().parse_args(["--map", str(map_path), "--scen", str(scen_path),
                                       "--buckets", "0-1", "--agents", "3", "--policy", "cbs",
-                                      "--replan", "once", "--time-limit", "5"])
+                                      "--replan", "once", "--time-limit", "5",
+                                      "--goals", "random", "--checkpoints", "3"])
     configure(window, args)
+    assert window.session.env_options == {"goals": "random", "num_checkpoints": 3}
     assert window.last_error is None
     assert window.session.num_agents == 3 and window.session.buckets == [0, 1]
     assert window.session.policy_label == "CBS" and window.session.replan == "once"

@@ -15,8 +15,8 @@ from mapf_env.errors import MapfEnvError, RenderError
 from mapf_env.render import frame as basic
 from mapf_env.render import scene
 from mapf_env.render.animation import (
-    AnimationDependencyError,
     MIN_TILE,
+    AnimationDependencyError,
     default_substeps,
     default_tile_size,
     iter_frames,

@@ -146,3 +146,24 @@ def test_replay_frames_draw_each_states_checkpoints(grid):
     assert centre(frames[2], 1, 1) == GOAL_COLOR   # A visited: the dot, the robot gone on
     with pytest.raises(RenderError, match="task entry per state"):
         Trajectory(grid, path[:, None], cells[-1:], tasks=tasks[:2])
+
+
+def test_env_rgb_array_draws_its_checkpoints(grid):
+    """The env's own frames: explicit checkpoints (0,2) then (3,2); visiting the first marks it."""
+    mapf_env = pytest.importorskip("mapf_env")
+    from mapf_env.types import Action
+
+    env = mapf_env.parallel_env(grid, None, starts=[(0, 0)], goals=[[(0, 2), (3, 2)]],
+                                render_mode="rgb_array", tile_size=TS)
+    env.reset(seed=0)
+    agent = env.agents[0]
+    frame = env.render()
+    assert edge(frame, 0, 2) == GOAL_COLOR and edge(frame, 3, 2) == GOAL_COLOR
+    assert centre(frame, 0, 2) == FREE_COLOR and centre(frame, 3, 2) == FREE_COLOR
+    for action in (Action.RIGHT, Action.RIGHT, Action.DOWN):
+        env.step({agent: int(action)})
+    frame = env.render()
+    assert env.unwrapped.task_state().cursor.tolist() == [1]
+    assert centre(frame, 0, 2) == GOAL_COLOR       # visited: the dot
+    assert edge(frame, 3, 2) == GOAL_COLOR and centre(frame, 3, 2) == FREE_COLOR   # current
+    env.close()

@@ -598,9 +598,12 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             return render_ansi(self.config.grid, w.positions[0, live], w.goals[0, live], header)
         from mapf_env.render.frame import draw_frame
 
+        tasks = self.task_state()
+        # checkpoint squares only where there is more than the goal to show
+        several = tasks.mode == "lifelong" or tasks.cells.shape[0] > tasks.cursor.shape[0]
         frame = draw_frame(self.config.grid, w.positions[0, live], w.goals[0, live],
                            tile_size=self.config.tile_size, headings=w.headings[0, live],
-                           agent_ids=live)
+                           agent_ids=live, checkpoints=tasks if several else None)
         if self.render_mode == "rgb_array":
             return frame
         if self._window is None:

@@ -20,6 +20,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     parser.add_argument("--policy", default=None, help="pbs, cbs, pp, random, or a model file")
     parser.add_argument("--replan", default=None, choices=("every_step", "on_deviation", "once"))
     parser.add_argument("--time-limit", type=float, default=None, help="seconds per planner call")
+    parser.add_argument("--goals", choices=("random", "warehouse"), default=None,
+                        help="generated checkpoints instead of the scenario's goals")
+    parser.add_argument("--checkpoints", type=int, default=1,
+                        help="generated checkpoints per robot at reset, with --goals (default: 1)")
+    parser.add_argument("--task-mode", choices=("one_shot", "lifelong"), default="one_shot",
+                        help="lifelong: new goals until Max. steps, with --goals")
     return parser
 
 
@@ -71,6 +77,8 @@ def configure(window, args: argparse.Namespace) -> None:
         window.set_replan(args.replan)
     if args.time_limit is not None:
         window.set_time_limit(args.time_limit)
+    if args.goals is not None or args.task_mode != "one_shot" or args.checkpoints != 1:
+        window.set_task_options(args.task_mode, args.goals, args.checkpoints)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

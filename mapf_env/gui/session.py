@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -30,6 +29,7 @@ from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
 from mapf_env.core.scenario import Scenario, format_buckets, parse_buckets
 from mapf_env.errors import MapfEnvError, PlannerError, ScenarioError
+from mapf_env.gui.rows import CHART_METRICS, TABLE_COLUMNS, RobotRow, RunSeries
 from mapf_env.render.checkpoints import Checkpoints
 from mapf_env.render.scene import headings_between
 from mapf_env.render.trajectory import StepCapture, Trajectory
@@ -43,89 +43,12 @@ POLICY_CHOICES: dict[str, str] = {
     "Random": "random",
 }
 REPLAN_CHOICES: tuple[str, ...] = ("every_step", "on_deviation", "once")
-#: Statistics a chart can show per step: key -> axis label.
-CHART_METRICS: dict[str, str] = {
-    "runtime_s": "planner runtime (s)",
-    "sum_of_costs": "sum of costs",
-    "hl_generated": "high-level nodes generated",
-    "hl_expanded": "high-level nodes expanded",
-    "ll_generated": "low-level nodes generated",
-    "ll_expanded": "low-level nodes expanded",
-}
-TABLE_COLUMNS: tuple[str, ...] = (
-    "id", "position", "start", "goal", "checkpoints", "step", "last action", "heuristic",
-    "bucket")
-
-
 def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60.0) -> Any:
     """A policy from a GUI spec (:func:`mapf_env.policies.make_policy`: a planner name, ``random``
     or a trained model file), with a fixed seed so that a run can be repeated."""
     from mapf_env.policies import make_policy as _make
 
     return _make(str(spec).strip(), replan=replan, time_limit=time_limit, seed=0)
-
-
-@dataclass
-class RunSeries:
-    """Per-step statistics of one run, for the charts (one line per run).
-
-    ``values[metric][k]`` belongs to step ``steps[k]``; NaN where the step had no planner call
-    (``runtime_s`` then holds the policy's decision time, so learned and random policies get a
-    line too).
-    """
-
-    label: str
-    steps: list[int] = field(default_factory=list)
-    values: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in CHART_METRICS})
-    statuses: list[str] = field(default_factory=list)
-
-    def add(self, capture: StepCapture) -> None:
-        record = capture.record
-        stats = getattr(record, "planner_stats", None)
-        self.steps.append(capture.step)
-        self.statuses.append(str(getattr(record, "planner_status", "")))
-        for key in CHART_METRICS:
-            if stats is not None:
-                value = float(getattr(stats, key))
-                if key == "sum_of_costs" and value < 0:  # no solution this step
-                    value = math.nan
-            elif key == "runtime_s" and record is not None:
-                value = float(record.action_time_s)
-            else:
-                value = math.nan
-            self.values[key].append(value)
-
-    def column(self, metric: str) -> tuple[np.ndarray, np.ndarray]:
-        if metric not in CHART_METRICS:
-            raise ValueError(f"expected a metric in {list(CHART_METRICS)}, found {metric!r}")
-        return np.asarray(self.steps, float), np.asarray(self.values[metric], float)
-
-
-@dataclass
-class RobotRow:
-    """One row of the robot table (coordinates as ``(row, col)``)."""
-
-    id: int
-    position: tuple[int, int]
-    start: tuple[int, int]
-    goal: tuple[int, int]
-    step: int
-    last_action: str
-    heuristic: int
-    bucket: int
-    #: ``(visited, total)`` checkpoints, None when the env has no checkpoint state (yet)
-    checkpoints: tuple[int, int] | None = None
-
-    def cells(self) -> tuple[str, ...]:
-        """The row as the table shows it (:data:`TABLE_COLUMNS` order)."""
-        checkpoints = "" if self.checkpoints is None else "{}/{}".format(*self.checkpoints)
-        return (str(self.id), _fmt(self.position), _fmt(self.start), _fmt(self.goal),
-                checkpoints, str(self.step), self.last_action, str(self.heuristic),
-                str(self.bucket))
-
-
-def _fmt(cell: tuple[int, int]) -> str:
-    return f"({cell[0]},{cell[1]})"
 
 
 class Session:
@@ -282,6 +205,31 @@ class Session:
             raise PlannerError(f"expected at least 1 step per episode, found {steps}")
         self.max_steps = steps
         self.clear_history()
+
+    def set_task_options(self, task_mode: str = "one_shot", goals: str | None = None,
+                         num_checkpoints: int = 1) -> dict[str, Any]:
+        """Checkpoints for every run (issue 14's env options): ``goals`` ``"random"`` or
+        ``"warehouse"`` generates ``num_checkpoints`` goals per robot (the scenario's starts
+        stay); ``task_mode="lifelong"`` keeps assigning new ones until *Max. steps*. Generated
+        goals come from the env's reset RNG, which the GUI does not seed: each run draws anew."""
+        if task_mode not in ("one_shot", "lifelong"):
+            raise PlannerError(f"expected a task mode one_shot or lifelong, found {task_mode!r}")
+        if goals not in (None, "random", "warehouse"):
+            raise PlannerError(f"expected goals None, 'random' or 'warehouse', found {goals!r}")
+        k = int(num_checkpoints)
+        if k < 1 or (k > 1 and goals is None):
+            raise PlannerError(f"expected 1 checkpoint, or >= 1 with generated goals, found {k}")
+        if task_mode == "lifelong" and goals is None:
+            raise PlannerError("expected generated goals (random or warehouse) for lifelong "
+                               "runs: a scenario's one goal per robot would never be followed")
+        options: dict[str, Any] = {}
+        if task_mode != "one_shot":
+            options["task_mode"] = task_mode
+        if goals is not None:
+            options.update(goals=goals, num_checkpoints=k)
+        self.env_options = options
+        self.clear_history()
+        return options
 
     # -- a run ------------------------------------------------------------------------------------
     @property

@@ -65,7 +65,7 @@ class MainWindow(QMainWindow):
 
         self.grid_view = GridView()
         self.setCentralWidget(self.grid_view)
-        self.grid_view.canvas.clicked.connect(self._on_canvas_click)
+        self.grid_view.canvas.clicked.connect(lambda r, c: self.select_robot(self.session.robot_at(r, c)))
         self.table = RobotTable()
         self.table.robot_selected.connect(self.select_robot)
         self.charts = ChartsPanel()
@@ -238,6 +238,12 @@ class MainWindow(QMainWindow):
             return True
         return self._setting(self.session.set_max_steps, steps)
 
+    def set_task_options(self, task_mode: str = "one_shot", goals: str | None = None,
+                         num_checkpoints: int = 1) -> bool:
+        """Checkpoint sequences for the next runs (:meth:`Session.set_task_options`)."""
+        return self._setting(lambda k: self.session.set_task_options(task_mode, goals, k),
+                             num_checkpoints)
+
     def set_speed(self, steps_per_second: float) -> None:
         self.run.set_speed(steps_per_second)
 
@@ -291,9 +297,6 @@ class MainWindow(QMainWindow):
     # =============================================================================================
     # selection and view
     # =============================================================================================
-    def _on_canvas_click(self, row: int, col: int) -> None:
-        self.select_robot(self.session.robot_at(row, col))
-
     def select_robot(self, robot: int | None) -> bool:
         """Select a robot (its goal highlighted, its table row selected); None clears."""
         if robot is not None:
@@ -349,9 +352,6 @@ class MainWindow(QMainWindow):
         self.charts.move_cursor(s.cursor)
         self._schedule_charts()
 
-    def show_frame(self) -> None:
-        self.update_canvas()
-
     def show_progress(self) -> None:
         self._schedule_charts()
         self._refresh_status()
@@ -393,6 +393,8 @@ class MainWindow(QMainWindow):
         canvas.numbers = None if self.controls.numbers_check.isChecked() else False
         canvas.set_scene(positions, s.goals(plan_step), headings, paths, self.selected,
                          s.tasks[plan_step])
+
+    show_frame = update_canvas  # the controller's animation frame: the canvas only
 
     def _sync_controls(self) -> None:
         self.controls.sync(self.session, self.run.playing, self.path_mode)

@@ -193,9 +193,9 @@ def _frames_from(source: Any, substeps: int, tile_size: int | None, window: Wind
             if f.shape != shape or f.shape[2] != 3:
                 raise RenderError(f"expected frames of one (H, W, 3) shape {shape}, found "
                                  f"{f.shape} at frame {k}")
-        frames = [np.ascontiguousarray(f, dtype=np.uint8) for f in source]
-        picks = np.unique(np.linspace(0, len(frames) - 1, min(len(frames), 16)).astype(int))
-        return frames, len(frames), False, [frames[k] for k in picks]
+        raw = [np.ascontiguousarray(f, dtype=np.uint8) for f in source]
+        picks = np.unique(np.linspace(0, len(raw) - 1, min(len(raw), 16)).astype(int))
+        return raw, len(raw), False, [raw[k] for k in picks]
     steps = getattr(source, "steps", None)
     if steps is not None and not isinstance(source, Sequence):
         raise RenderError(
