@@ -285,9 +285,9 @@ def test_path_overlay_and_zoom(loaded):
 
 # -- checkpoints (issue 14): a stand-in for env.unwrapped.task_state() -------------------------
 def with_checkpoints(session, monkeypatch):
-    """Give every run's env a duck-typed ``task_state()``: robot i's checkpoints are its start and
+    """Give every run's env a stand-in ``task_state()``: robot i's checkpoints are its start and
     its goal, visited in order when it stands on them (the start at once)."""
-    from types import SimpleNamespace
+    from mapf_env.envs.tasks import TaskState
 
     real_new_env = session.new_env
 
@@ -303,8 +303,7 @@ def with_checkpoints(session, monkeypatch):
             for i in range(n):
                 while cursor[i] < 2 and cells[2 * i + cursor[i]] == here[i]:
                     cursor[i] += 1
-            return SimpleNamespace(cells=cells, offsets=np.arange(0, 2 * n + 1, 2, dtype=np.int32),
-                                   cursor=cursor.copy())
+            return TaskState(cells, np.arange(0, 2 * n + 1, 2, dtype=np.int32), cursor.copy())
 
         env.task_state = task_state
         return env
