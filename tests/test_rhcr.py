@@ -36,7 +36,7 @@ def test_window__later_collisions_are_ignored():
 @pytest.mark.parametrize("window", [1, 2, 3, 5, 8])
 def test_window__random_instances_conflict_free_within_the_window(window):
     grid = mapf_env.maps.random_map(12, 12, 0.2, seed=3)
-    from mapf_env.scenarios import generate_instance
+    from mapf_env.maps.scenarios import generate_instance
 
     for seed in range(4):
         inst = generate_instance(grid, 25, seed=seed)

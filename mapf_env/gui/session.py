@@ -27,6 +27,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.core.scenario import Scenario, format_buckets, parse_buckets
 from mapf_env.errors import MapfEnvError, PlannerError, ScenarioError
 from mapf_env.gui.rows import CHART_METRICS, TABLE_COLUMNS, RobotRow, RunSeries
@@ -350,21 +351,17 @@ class Session:
         rest of the previous step's plan (what the robots are following).
         """
         step = self.cursor if step is None else step
-        if step < len(self.plans) and self.plans[step] is not None:
-            plan = self.plans[step]
-        elif 0 < step == len(self.plans) and self.plans[step - 1] is not None:
-            plan = self.plans[step - 1][:, 1:]
+        made = self.plans[step] if step < len(self.plans) else None
+        before = self.plans[step - 1] if 0 < step == len(self.plans) else None
+        if made is not None:
+            plan = made
+        elif before is not None:
+            plan = before[:, 1:]
             if plan.shape[1] == 0 or not np.array_equal(plan[:, 0], self.history[step]):
                 return None  # the env did not execute the plan as made: no honest overlay
         else:
             return None
-        out = []
-        for row in plan:
-            last = len(row) - 1
-            while last > 0 and row[last - 1] == row[-1]:
-                last -= 1
-            out.append(row[: last + 1])
-        return out
+        return [strip_trailing_waits(row) for row in plan]
 
     def table_rows(self, step: int | None = None) -> list[RobotRow]:
         """The robot table at ``step`` (default: the cursor).
