@@ -29,8 +29,8 @@ SCEN = f"{MAP}-even-1"
 
 def record(num_agents: int):
     import mapf_env
-    from mapf_env.policies import ExpertPolicy
     from mapf_env.evaluation import record_episode
+    from mapf_env.policies import ExpertPolicy
 
     env = mapf_env.parallel_env(MAP, SCEN, num_agents=num_agents)
     try:
