@@ -418,3 +418,19 @@ def test_observations_off__none_per_agent_everything_else_unchanged(warehouse_ma
         parallel_env(warehouse_map, warehouse_even1, num_agents=3, observations="no")
     with pytest.raises(EnvConfigError, match="bool"):
         on.build_observations = 0
+
+
+def test_info_action_mask_false_leaves_the_mask_out_of_the_infos_only():
+    env = parallel_env(CORRIDOR, None, num_agents=2, action_mask_in_obs=True,
+                       info_action_mask=False)
+    obs, infos = env.reset(seed=0)
+    assert "action_mask" not in infos["agent_0"] and "at_goal" in infos["agent_0"]
+    assert obs["agent_0"]["action_mask"].dtype == np.int8
+    _, _, _, _, infos = env.step({a: 0 for a in env.agents})
+    assert set(infos["agent_1"]) >= {"at_goal", "collisions", "invalid_action"}
+    assert "action_mask" not in infos["agent_1"]
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(env))
+    assert "action_mask" not in clone.step({a: 0 for a in clone.agents})[4]["agent_0"]
+    assert "action_mask" in parallel_env(CORRIDOR, None, num_agents=2).reset(seed=0)[1]["agent_0"]

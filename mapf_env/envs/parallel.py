@@ -111,7 +111,9 @@ current cell; one array is shared by all agents whose cells allow the same moves
 ``goal_index`` (int, index of the current goal in the agent's checkpoint sequence) and
 ``checkpoints_visited`` (int, checkpoints visited so far; equals ``goal_index`` until the last
 one is visited, then one more). Every step returns fresh, mutable dicts
-(wrappers may add keys).
+(wrappers may add keys). ``info_action_mask=False`` leaves ``action_mask`` out of the infos
+(with ``action_mask_in_obs=True`` the mask is then only in the observation: TorchRL's
+``PettingZooWrapper`` fails on reset when it finds the mask in both).
 
 Seeding
 -------
@@ -126,7 +128,7 @@ Arguments
 ``parallel_env(map, scen=None, *, num_agents=None, buckets=None, max_cycles=256, obs_radius=5,
 on_goal="stay", render_mode=None, reward=None, action_mask_in_obs=False, sample_agents=False,
 scenario_kind="random", tile_size=8, observations=True, task_mode="one_shot", goals=None,
-starts=None, num_checkpoints=1, tasks=None)``
+starts=None, num_checkpoints=1, tasks=None, info_action_mask=True)``
 
 * ``map``: a :class:`~mapf_env.core.grid.GridMap`, a ``.map`` path, or a map name (a benchmark
   file in ``MAPF_ENV_DATA`` or a built-in generator name such as ``"warehouse-10-20-10-2-1"``).
@@ -153,6 +155,7 @@ starts=None, num_checkpoints=1, tasks=None)``
 * ``num_checkpoints``: goals generated per agent at reset (generated sources only).
 * ``tasks``: a task file path or :class:`~mapf_env.maps.taskfile.TaskSet` (starts and
   checkpoint sequences; instead of ``scen``, ``starts`` and ``goals``).
+* ``info_action_mask``: put ``action_mask`` into the infos (default; see "Infos").
 
 Version History
 ---------------
@@ -162,7 +165,8 @@ Version History
   ``build_observations`` to skip observation building in planner-driven episodes; checkpoint
   sequences, ``task_mode`` one-shot / lifelong, goal sources, ``task_state()``,
   ``goals_reached``, infos ``goal_index`` and ``checkpoints_visited``; the padded distance tables
-  are allocated on the first observation.
+  are allocated on the first observation; ``info_action_mask=False``; the native AEC form
+  (:mod:`mapf_env.envs.aec_env`).
 """
 
 from __future__ import annotations
@@ -208,7 +212,7 @@ class _InfoTables:
 
     __slots__ = ("cell_pattern", "masks", "templates")
 
-    def __init__(self, static_masks: np.ndarray) -> None:
+    def __init__(self, static_masks: np.ndarray, with_mask: bool = True) -> None:
         bits = np.int64(1) << np.arange(NUM_ACTIONS, dtype=np.int64)
         self.cell_pattern = (static_masks.astype(np.int64) * bits).sum(axis=1)
         table = ((np.arange(1 << NUM_ACTIONS)[:, None] & bits) > 0).astype(np.int8)
@@ -219,6 +223,9 @@ class _InfoTables:
              "invalid_action": bool(flags & 1), "action_mask": self.masks[pattern],
              "goal_index": 0, "checkpoints_visited": (flags >> 3) & 1}
             for pattern in range(1 << NUM_ACTIONS) for flags in range(16)]
+        if not with_mask:   # info_action_mask=False
+            for template in self.templates:
+                del template["action_mask"]
 
 
 class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
@@ -241,7 +248,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
                  scenario_kind: str = "random", tile_size: int = 8,
                  observations: bool = True, task_mode: str = "one_shot",
                  goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
-                 tasks: Any = None) -> None:
+                 tasks: Any = None, info_action_mask: bool = True) -> None:
         self.config = EnvConfig.build(
             map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
             obs_radius=obs_radius, on_goal=on_goal, reward=reward,
@@ -261,7 +268,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._max_cycles = cfg.max_cycles
         self._actions = np.zeros((1, cfg.num_agents), dtype=np.int64)
         self._obs_shape = (cfg.num_agents, *obs_mod.window_shape(cfg.obs_radius))
-        self._info = _InfoTables(obs_mod.static_action_masks(cfg.grid))
+        self._info_action_mask = bool(info_action_mask)
+        self._info = _InfoTables(obs_mod.static_action_masks(cfg.grid), self._info_action_mask)
         self._info_keys = np.zeros(cfg.num_agents, dtype=np.int64)
         self._all_false = dict.fromkeys(self.possible_agents, False)
         self._zero_rewards = dict.fromkeys(self.possible_agents, 0.0)
@@ -629,7 +637,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._info = _InfoTables(obs_mod.static_action_masks(self.config.grid))
+        self._info = _InfoTables(obs_mod.static_action_masks(self.config.grid),
+                                 state.get("_info_action_mask", True))
 
 
 MAPFParallelEnv.__doc__ = (MAPFParallelEnv.__doc__ or "") + "\n\n" + (__doc__ or "")

@@ -246,17 +246,34 @@ def failure_record(config: SweepConfig, cell: Cell, aborted: str) -> EpisodeReco
 _WARM: set[tuple] = set()
 
 
+def prepare_cell(config: SweepConfig, cell: Cell) -> None:
+    """The untimed part of a cell: with ``config.warmup``, the first cell of a (map, policy) in
+    this process warms the policy's planner up (numba compiles or loads its cache); always, the
+    env's kernels are loaded on a tiny map. Workers call it before a cell's clock starts."""
+    import mapf_env
+
+    if not _WARM:
+        env = mapf_env.parallel_env("empty-8-8", None, num_agents=2, max_cycles=2)
+        env.reset(seed=0)
+        env.step({})
+        _WARM.add(())
+    if config.warmup and cell.chain[0::2] not in _WARM:
+        from mapf_env.evaluation.warmup import warm_up
+
+        try:   # a no-op for policies without a planner; a broken spec fails in the cell itself
+            warm_up([_make_policy(config, cell)], cell.map, cell.scenario)
+        except Exception:  # noqa: BLE001
+            pass
+        _WARM.add(cell.chain[0::2])
+
+
 def run_cell(config: SweepConfig, cell: Cell) -> EpisodeRecord:
     """Run one cell in this process: its env, its policy, one episode."""
     import mapf_env
     from mapf_env.evaluation.runner import _name_of, run_episode, selection_kwargs, selection_label
 
+    prepare_cell(config, cell)
     policy = _make_policy(config, cell)
-    if config.warmup and cell.chain[0::2] not in _WARM:
-        from mapf_env.evaluation.warmup import warm_up
-
-        warm_up([policy], cell.map, cell.scenario)   # a no-op for policies without a planner
-        _WARM.add(cell.chain[0::2])
     env = mapf_env.parallel_env(cell.map, cell.scenario, max_cycles=config.max_cycles,
                                 **selection_kwargs(config.selection, cell.agents),
                                 **dict(config.env))

@@ -26,7 +26,13 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from mapf_env.evaluation.records import EpisodeRecord
-from mapf_env.evaluation.sweep import Cell, SweepConfig, failure_record, run_cell_safely
+from mapf_env.evaluation.sweep import (
+    Cell,
+    SweepConfig,
+    failure_record,
+    prepare_cell,
+    run_cell_safely,
+)
 
 
 class InProcessExecutor:
@@ -67,7 +73,9 @@ def _worker_main(conn: Connection) -> None:
         if job is None:
             return
         config, cell = job
-        conn.send("started")   # the cell's clock starts here, after the worker's imports
+        with contextlib.suppress(Exception):
+            prepare_cell(config, cell)   # warm-up: untimed
+        conn.send("started")   # the cell's clock starts here, after imports and warm-up
         conn.send(run_cell_safely(config, cell))
 
 
@@ -248,6 +256,8 @@ class _RayWorker:
         return True
 
     def run(self, config: SweepConfig, cell: Cell) -> EpisodeRecord:
+        # Ray's clock runs from submission (or the fresh actor's ``ready``), so the warm-up of
+        # a new (map, policy) counts towards the cell's limit here
         return run_cell_safely(config, cell)
 
 
