@@ -118,7 +118,9 @@ class CBS:
         stats = PlannerStats(algorithm=self.name)
         status: Status
         status, paths = CBSSearch(self.config, instance, deadline, stats).run()
-        stats.extra["options"] = self.options()
+        # lists, not tuples: the stats survive a JSON round trip (records.read_csv) unchanged
+        stats.extra["options"] = {k: list(v) if isinstance(v, tuple) else v
+                                  for k, v in self.options().items()}
         stats.runtime_s = deadline.elapsed()
         if status == "solved":
             costs = [len(p) - 1 for p in paths]
