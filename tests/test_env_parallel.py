@@ -11,7 +11,14 @@ from gymnasium.error import ResetNeeded
 import mapf_env
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
-from mapf_env.envs import MAPFParallelEnv, RewardSpec, make, parallel_env, registered_envs
+from mapf_env.envs import (
+    MAPFAECEnv,
+    MAPFParallelEnv,
+    RewardSpec,
+    make,
+    parallel_env,
+    registered_envs,
+)
 from mapf_env.errors import EnvConfigError, InvalidActionError, ScenarioError
 
 CORRIDOR = GridMap.from_ascii(".....\n.@@@.\n.....", name="corridor")
@@ -263,7 +270,7 @@ def test_generated__seed_fixes_the_instance():
 
 
 def test_generated__instance_is_that_of_the_generated_scenario():
-    from mapf_env.scenarios import generate, generate_instance
+    from mapf_env.maps.scenarios import generate, generate_instance
 
     grid = GridMap.from_ascii("\n".join(["....@...", "..@.....", "........", ".....@.."]))
     for make_seed in (lambda: 3, lambda: np.random.default_rng(4)):
@@ -329,7 +336,9 @@ def test_registry_and_top_level_factories():
     assert isinstance(env, MAPFParallelEnv)
     aec = make("mapf_env/MAPF-v0", map=CORRIDOR, num_agents=2, aec=True)
     aec.reset(seed=0)
-    assert aec.unwrapped.__class__ is MAPFParallelEnv
+    assert aec.unwrapped.__class__ is MAPFAECEnv
+    assert aec.unwrapped.parallel.__class__ is MAPFParallelEnv
+    assert aec.unwrapped.instance().num_agents == 2
     assert isinstance(mapf_env.parallel_env(CORRIDOR, None, num_agents=1), MAPFParallelEnv)
     mapf_env.env(CORRIDOR, None, num_agents=1).reset(seed=1)
     with pytest.raises(EnvConfigError):
@@ -409,3 +418,19 @@ def test_observations_off__none_per_agent_everything_else_unchanged(warehouse_ma
         parallel_env(warehouse_map, warehouse_even1, num_agents=3, observations="no")
     with pytest.raises(EnvConfigError, match="bool"):
         on.build_observations = 0
+
+
+def test_info_action_mask_false_leaves_the_mask_out_of_the_infos_only():
+    env = parallel_env(CORRIDOR, None, num_agents=2, action_mask_in_obs=True,
+                       info_action_mask=False)
+    obs, infos = env.reset(seed=0)
+    assert "action_mask" not in infos["agent_0"] and "at_goal" in infos["agent_0"]
+    assert obs["agent_0"]["action_mask"].dtype == np.int8
+    _, _, _, _, infos = env.step({a: 0 for a in env.agents})
+    assert set(infos["agent_1"]) >= {"at_goal", "collisions", "invalid_action"}
+    assert "action_mask" not in infos["agent_1"]
+    import pickle
+
+    clone = pickle.loads(pickle.dumps(env))
+    assert "action_mask" not in clone.step({a: 0 for a in clone.agents})[4]["agent_0"]
+    assert "action_mask" in parallel_env(CORRIDOR, None, num_agents=2).reset(seed=0)[1]["agent_0"]

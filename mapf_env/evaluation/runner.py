@@ -29,7 +29,7 @@ import os
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numba as nb
 import numpy as np
@@ -38,6 +38,10 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation.progress import progress_bar
 from mapf_env.evaluation.records import EpisodeRecord, StepRecord
 from mapf_env.policies.base import instance_agents, needs_observations, policy_name, reset_policy
+from mapf_env.types import EnvLike
+
+if TYPE_CHECKING:
+    from mapf_env.render.trajectory import Trajectory
 
 SELECTIONS: tuple[str, ...] = ("first-n", "buckets")
 
@@ -66,7 +70,7 @@ def selection_label(selection: str, num_agents: int) -> str:
 # ---------------------------------------------------------------------------------------------
 # one episode
 # ---------------------------------------------------------------------------------------------
-def _goal_flags(env: Any, infos: dict[str, Any], agents: list[str], index: dict[str, int],
+def _goal_flags(env: EnvLike, infos: dict[str, Any], agents: list[str], index: dict[str, int],
                 previous: np.ndarray) -> np.ndarray:
     """Whether each agent (possible_agents order) is on its goal now.
 
@@ -129,7 +133,7 @@ def _policy_params(policy: Any) -> dict[str, Any]:
     return params
 
 
-def run_episode(env: Any, policy: Any, seed: int | None = None, *,
+def run_episode(env: EnvLike, policy: Any, seed: int | None = None, *,
                 max_planner_failures: int | None = None, scenario: str | None = None,
                 selection: str = "", progress: Any = None,
                 on_reset: Callable[[Any], None] | None = None,
@@ -164,7 +168,7 @@ def run_episode(env: Any, policy: Any, seed: int | None = None, *,
 
 
 @contextlib.contextmanager
-def _observations_for(env: Any, policy: Any) -> Iterator[None]:
+def _observations_for(env: EnvLike, policy: Any) -> Iterator[None]:
     """Let the env build observations exactly when ``policy`` needs them, while it runs."""
     base = env.unwrapped
     wanted = needs_observations(policy)
@@ -179,7 +183,7 @@ def _observations_for(env: Any, policy: Any) -> Iterator[None]:
         base.build_observations = previous
 
 
-def _run_episode(env: Any, policy: Any, seed: int | None, max_planner_failures: int | None,
+def _run_episode(env: EnvLike, policy: Any, seed: int | None, max_planner_failures: int | None,
                  scenario: str | None, selection: str, progress: Any,
                  on_reset: Callable[[Any], None] | None,
                  on_step: Callable[[Any, StepRecord], None] | None) -> EpisodeRecord:
@@ -348,7 +352,8 @@ def evaluate(map: Any, scenarios: Iterable[Any], *, agent_counts: Sequence[int],
                             bar.set_postfix_str(f"{_name_of(scen)} n={n} {policy_name(policy)}")
                             smallest = failed_at.get((s_index, p_index), math.inf)
                             if n > smallest:
-                                record = _not_run(env, policy, seed, scen, selection, n, smallest)
+                                record = _not_run(env, policy, seed, scen, selection, n,
+                                                  int(smallest))
                                 records.append(record)
                                 if on_episode is not None:
                                     on_episode(record)
@@ -370,7 +375,7 @@ def evaluate(map: Any, scenarios: Iterable[Any], *, agent_counts: Sequence[int],
 NOT_RUN = "not run"
 
 
-def _not_run(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
+def _not_run(env: EnvLike, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
              failed_with: int) -> EpisodeRecord:
     """The record of an episode skipped because the policy failed with fewer agents: not a
     success, no steps, ``aborted`` says why (so success rates count it as a failure)."""
@@ -381,7 +386,7 @@ def _not_run(env: Any, policy: Any, seed: int | None, scen: Any, selection: str,
         params={**_policy_params(policy), "max_cycles": getattr(env.unwrapped, "max_cycles", None)})
 
 
-def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
+def _one(env: EnvLike, policy: Any, seed: int | None, scen: Any, selection: str, n: int,
          max_planner_failures: int | None, step_progress: bool) -> EpisodeRecord:
     max_cycles = getattr(env.unwrapped, "max_cycles", None)
     with progress_bar(max_cycles, f"{policy_name(policy)} n={n}", enabled=step_progress,
@@ -389,3 +394,16 @@ def _one(env: Any, policy: Any, seed: int | None, scen: Any, selection: str, n: 
         return run_episode(env, policy, seed, max_planner_failures=max_planner_failures,
                            scenario=_name_of(scen), selection=selection_label(selection, n),
                            progress=steps_bar)
+
+
+def record_episode(env: EnvLike, policy: Any, seed: int | None = None, **run_kwargs: Any,
+                   ) -> tuple[EpisodeRecord, Trajectory]:
+    """:func:`run_episode` that also returns the episode's
+    :class:`~mapf_env.render.trajectory.Trajectory` (positions and plans per step, for
+    :func:`~mapf_env.render.save_animation` and the GUI's replays)."""
+    from mapf_env.render.trajectory import TrajectoryLog
+
+    log = TrajectoryLog(policy)
+    record = run_episode(env, policy, seed, on_reset=log.on_reset, on_step=log.on_step,
+                         **run_kwargs)
+    return record, log.trajectory(getattr(record, "label", "") or "")
