@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import threading
 from pathlib import Path
 
 import numpy as np
@@ -416,12 +417,16 @@ def test_command_line_options_go_through_the_window_methods(window, files):
 
 class SlowPlanner:
     """A planner that searches until its deadline: it honours the time limit and cancellation
-    exactly as the real planners do (``Deadline.expired()``)."""
+    exactly as the real planners do (``Deadline.expired()``). With ``hold`` set, a call that has
+    ended waits for that event before it returns, so a test can see the call still running
+    without looking at a clock."""
 
     name = "slow"
+    hold: threading.Event | None = None
 
     def __init__(self) -> None:
         self.calls = 0
+        self.cancelled = False
 
     def solve(self, instance, *, time_limit=60.0, seed=None):
         import time
@@ -432,40 +437,48 @@ class SlowPlanner:
         deadline = Deadline(time_limit)
         while not deadline.expired():
             time.sleep(0.005)
+        self.cancelled = deadline.cancel is not None and deadline.cancel.is_set()
+        if SlowPlanner.hold is not None:
+            SlowPlanner.hold.wait()
         return PlanResult("timeout", [], PlannerStats("slow", runtime_s=deadline.elapsed()))
 
 
 def test_reset_interrupts_a_long_planner_call(loaded, monkeypatch):
-    import time
-
     from mapf_env.planners import base
 
+    hold = threading.Event()
+    monkeypatch.setattr(SlowPlanner, "hold", hold)
     monkeypatch.setitem(base._REGISTRY, "slow", f"{__name__}:SlowPlanner")
     assert loaded.set_policy("slow") and loaded.set_time_limit(60.0)
     run_steps(loaded, 1, wait=False)
     worker = loaded.run.worker
     assert wait_until(lambda: worker.policy.planner.calls == 1, 10)
-    t0 = time.perf_counter()
-    loaded.reset()  # returns at once; the planner call ends at its next deadline check
-    assert time.perf_counter() - t0 < 0.5
-    assert worker.join(5.0), "the abandoned planner call did not end"
+    try:
+        loaded.reset()  # returns while the planner call is still held: it never waits on it
+        assert not worker.join(0.0)
+    finally:
+        hold.set()
+    assert worker.join(60.0), "the abandoned planner call did not end"   # a hang guard only
+    assert worker.policy.planner.cancelled   # the reset reached the call as a cancel
     assert loaded.step == 0 and loaded.session.last_step == 0
 
 
 def test_stop_does_not_block_on_a_long_planner_call(loaded, monkeypatch):
-    import time
-
     from mapf_env.planners import base
 
+    hold = threading.Event()
+    monkeypatch.setattr(SlowPlanner, "hold", hold)
     monkeypatch.setitem(base._REGISTRY, "slow", f"{__name__}:SlowPlanner")
     assert loaded.set_policy("slow") and loaded.set_time_limit(2.0)
     assert loaded.start()
     assert wait_until(lambda: loaded.run.worker.policy.planner.calls == 1, 10)
-    t0 = time.perf_counter()
-    loaded.stop()
-    assert time.perf_counter() - t0 < 1.0 and not loaded.run.playing  # the call runs for 2 s
+    try:
+        loaded.stop()   # returns while the planner call is still held
+        assert not loaded.run.playing and not loaded.run.worker.join(0.0)
+    finally:
+        hold.set()
     # The call times out (the policy then waits), the step arrives and is kept, then nothing more.
-    assert wait_until(lambda: loaded.session.last_step == 1, 10), "the step did not arrive"
+    assert wait_until(lambda: loaded.session.last_step == 1, 60), "the step did not arrive"
     wait_until(lambda: False, 0.5)
     assert loaded.session.last_step == 1
     assert loaded.session.captures[0].record.planner_status == "timeout"

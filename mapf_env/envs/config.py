@@ -203,7 +203,9 @@ class EnvConfig:
                 rows.append(selected)
             else:
                 fixed.append(scenario.instance(grid, num_agents=num_agents, buckets=bucket_sel))
-            num_agents = int(num_agents if sample_agents else selected.shape[0])
+            # with sample_agents, num_agents was required above
+            num_agents = int(num_agents) if sample_agents and num_agents is not None \
+                else int(selected.shape[0])
         return cls(
             grid=grid, scenario=scenario, num_agents=int(num_agents), buckets=bucket_sel,
             max_cycles=_positive_int("max_cycles", max_cycles),

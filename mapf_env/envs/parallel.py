@@ -1,3 +1,5 @@
+# Over 500 lines: about 170 of them are the module docstring, which is the env's documentation
+# page (PettingZoo's convention); the code is under 500.
 """MAPF: multi-agent path finding on a MovingAI grid map, as a PettingZoo ``ParallelEnv``.
 
 ==================  ===============================================================
@@ -169,7 +171,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Mapping
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import gymnasium
 import numpy as np
@@ -188,6 +190,9 @@ from mapf_env.envs.tasks import TaskState
 from mapf_env.envs.world import MAPFWorld
 from mapf_env.errors import EnvConfigError, InvalidActionError
 from mapf_env.types import NUM_ACTIONS
+
+if TYPE_CHECKING:
+    from mapf_env.render.window import HumanWindow
 
 AgentID = str
 
@@ -224,7 +229,7 @@ class _InfoTables:
 class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
     """The MAPF env as a PettingZoo ``ParallelEnv`` (the full description follows)."""
 
-    metadata = {
+    metadata: dict[str, Any] = {
         "name": "mapf_v0",
         "render_modes": ["human", "rgb_array", "ansi"],
         "render_fps": 8,
@@ -271,7 +276,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self.state_space = obs_mod.state_space(cfg.grid)
         self._np_random: np.random.Generator | None = None
         self._np_random_seed: int | None = None
-        self._window = None
+        self._window: HumanWindow | None = None   # render_mode="human", opened on first render
         self._started = False
         self.build_observations = observations
 
