@@ -30,6 +30,7 @@ from __future__ import annotations
 import os
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -103,7 +104,7 @@ class EnvConfig:
               scenario_kind: str = "random", render_mode: str | None = None,
               tile_size: int = 8, task_mode: str = "one_shot", goals: object = None,
               starts: object = None, num_checkpoints: int = 1,
-              tasks: object = None) -> EnvConfig:
+              tasks: Any = None) -> EnvConfig:
         grid = resolve_map(map)
         if task_mode not in tasks_mod.TASK_MODES:
             raise EnvConfigError(f"expected task_mode in {tasks_mod.TASK_MODES}, found "
@@ -206,6 +207,7 @@ class EnvConfig:
             # with sample_agents, num_agents was required above
             num_agents = int(num_agents) if sample_agents and num_agents is not None \
                 else int(selected.shape[0])
+        assert num_agents is not None   # required without a scenario, taken from it otherwise
         return cls(
             grid=grid, scenario=scenario, num_agents=int(num_agents), buckets=bucket_sel,
             max_cycles=_positive_int("max_cycles", max_cycles),

@@ -367,7 +367,7 @@ class MAPFWorld:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         rows = self.num_envs * self.num_agents
-        if self.distances is None:
+        if self.distances is None or self.distances_t is None:
             self._dist_rows = self._dist_cols = np.zeros((0, 0), dtype=self.table_dtype)
         else:
             self._dist_rows = self.distances.reshape(rows, -1)
