@@ -20,7 +20,6 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -31,6 +30,8 @@ from mapf_env.core.instance import Instance
 from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.core.scenario import Scenario, format_buckets, parse_buckets
 from mapf_env.errors import MapfEnvError, PlannerError, ScenarioError
+from mapf_env.gui.rows import CHART_METRICS, TABLE_COLUMNS, RobotRow, RunSeries
+from mapf_env.render.checkpoints import Checkpoints
 from mapf_env.render.scene import headings_between
 from mapf_env.render.trajectory import StepCapture, Trajectory
 from mapf_env.types import Action
@@ -43,84 +44,12 @@ POLICY_CHOICES: dict[str, str] = {
     "Random": "random",
 }
 REPLAN_CHOICES: tuple[str, ...] = ("every_step", "on_deviation", "once")
-#: Statistics a chart can show per step: key -> axis label.
-CHART_METRICS: dict[str, str] = {
-    "runtime_s": "planner runtime (s)",
-    "sum_of_costs": "sum of costs",
-    "hl_generated": "high-level nodes generated",
-    "hl_expanded": "high-level nodes expanded",
-    "ll_generated": "low-level nodes generated",
-    "ll_expanded": "low-level nodes expanded",
-}
-TABLE_COLUMNS: tuple[str, ...] = (
-    "id", "position", "start", "goal", "step", "last action", "heuristic", "bucket")
-
-
 def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60.0) -> Any:
     """A policy from a GUI spec (:func:`mapf_env.policies.make_policy`: a planner name, ``random``
     or a trained model file), with a fixed seed so that a run can be repeated."""
     from mapf_env.policies import make_policy as _make
 
     return _make(str(spec).strip(), replan=replan, time_limit=time_limit, seed=0)
-
-
-@dataclass
-class RunSeries:
-    """Per-step statistics of one run, for the charts (one line per run).
-
-    ``values[metric][k]`` belongs to step ``steps[k]``; NaN where the step had no planner call
-    (``runtime_s`` then holds the policy's decision time, so learned and random policies get a
-    line too).
-    """
-
-    label: str
-    steps: list[int] = field(default_factory=list)
-    values: dict[str, list[float]] = field(default_factory=lambda: {k: [] for k in CHART_METRICS})
-    statuses: list[str] = field(default_factory=list)
-
-    def add(self, capture: StepCapture) -> None:
-        record = capture.record
-        stats = getattr(record, "planner_stats", None)
-        self.steps.append(capture.step)
-        self.statuses.append(str(getattr(record, "planner_status", "")))
-        for key in CHART_METRICS:
-            if stats is not None:
-                value = float(getattr(stats, key))
-                if key == "sum_of_costs" and value < 0:  # no solution this step
-                    value = math.nan
-            elif key == "runtime_s" and record is not None:
-                value = float(record.action_time_s)
-            else:
-                value = math.nan
-            self.values[key].append(value)
-
-    def column(self, metric: str) -> tuple[np.ndarray, np.ndarray]:
-        if metric not in CHART_METRICS:
-            raise ValueError(f"expected a metric in {list(CHART_METRICS)}, found {metric!r}")
-        return np.asarray(self.steps, float), np.asarray(self.values[metric], float)
-
-
-@dataclass
-class RobotRow:
-    """One row of the robot table (coordinates as ``(row, col)``)."""
-
-    id: int
-    position: tuple[int, int]
-    start: tuple[int, int]
-    goal: tuple[int, int]
-    step: int
-    last_action: str
-    heuristic: int
-    bucket: int
-
-    def cells(self) -> tuple[str, ...]:
-        """The row as the table shows it (:data:`TABLE_COLUMNS` order)."""
-        return (str(self.id), _fmt(self.position), _fmt(self.start), _fmt(self.goal),
-                str(self.step), self.last_action, str(self.heuristic), str(self.bucket))
-
-
-def _fmt(cell: tuple[int, int]) -> str:
-    return f"({cell[0]},{cell[1]})"
 
 
 class Session:
@@ -139,6 +68,9 @@ class Session:
         self.replan = "every_step"
         self.time_limit = 60.0
         self.max_steps = 256
+        #: extra keyword arguments of ``mapf_env.parallel_env`` for every run (e.g. the task
+        #: options ``task_mode=``, ``goals=``, ``num_checkpoints=``)
+        self.env_options: dict[str, Any] = {}
         self.rows: np.ndarray = np.zeros(0, np.int64)
         self.instance: Instance | None = None
         self.runs: list[RunSeries] = []
@@ -275,6 +207,31 @@ class Session:
         self.max_steps = steps
         self.clear_history()
 
+    def set_task_options(self, task_mode: str = "one_shot", goals: str | None = None,
+                         num_checkpoints: int = 1) -> dict[str, Any]:
+        """Checkpoints for every run (issue 14's env options): ``goals`` ``"random"`` or
+        ``"warehouse"`` generates ``num_checkpoints`` goals per robot (the scenario's starts
+        stay); ``task_mode="lifelong"`` keeps assigning new ones until *Max. steps*. Generated
+        goals come from the env's reset RNG, which the GUI does not seed: each run draws anew."""
+        if task_mode not in ("one_shot", "lifelong"):
+            raise PlannerError(f"expected a task mode one_shot or lifelong, found {task_mode!r}")
+        if goals not in (None, "random", "warehouse"):
+            raise PlannerError(f"expected goals None, 'random' or 'warehouse', found {goals!r}")
+        k = int(num_checkpoints)
+        if k < 1 or (k > 1 and goals is None):
+            raise PlannerError(f"expected 1 checkpoint, or >= 1 with generated goals, found {k}")
+        if task_mode == "lifelong" and goals is None:
+            raise PlannerError("expected generated goals (random or warehouse) for lifelong "
+                               "runs: a scenario's one goal per robot would never be followed")
+        options: dict[str, Any] = {}
+        if task_mode != "one_shot":
+            options["task_mode"] = task_mode
+        if goals is not None:
+            options.update(goals=goals, num_checkpoints=k)
+        self.env_options = options
+        self.clear_history()
+        return options
+
     # -- a run ------------------------------------------------------------------------------------
     @property
     def ready(self) -> bool:
@@ -298,7 +255,7 @@ class Session:
             raise ScenarioError("expected a map and an agents file, found "
                                 + ("no map" if self.grid is None else "no agents file"))
         return mapf_env.parallel_env(self.grid, self.scenario.subset(self.rows),
-                                     max_cycles=self.max_steps)
+                                     max_cycles=self.max_steps, **self.env_options)
 
     def clear_history(self) -> None:
         """Back to step 0 of the selection (the current run, if any, is over)."""
@@ -309,6 +266,9 @@ class Session:
         self.headings: list[np.ndarray] = [np.zeros(n, np.int8)]
         self.actions: list[np.ndarray] = [np.zeros(n, np.int8)]
         self.arrivals: list[np.ndarray] = [np.zeros(n, np.int32)]
+        #: checkpoints per state (``env.unwrapped.task_state()``), None where unknown: before the
+        #: run's worker reports its start, or for an env without checkpoints
+        self.tasks: list[Checkpoints | None] = [None]
         self.plans: list[np.ndarray | None] = []
         self.captures: list[StepCapture] = []
         self.cursor = 0
@@ -326,6 +286,17 @@ class Session:
         self.runs.append(self.current_run)
         return self.current_run
 
+    def set_start_tasks(self, tasks: Any) -> None:
+        """The checkpoints of the start state (the run's worker reports them after reset)."""
+        self.tasks[0] = None if tasks is None else Checkpoints.of(tasks, self.num_agents)
+
+    def goals(self, step: int | None = None) -> np.ndarray:
+        """Each robot's current goal at ``step``: its current checkpoint when known, else the
+        scenario's goal."""
+        assert self.instance is not None
+        tasks = self.tasks[self.cursor if step is None else step]
+        return self.instance.goals if tasks is None else tasks.current()
+
     def add_capture(self, capture: StepCapture) -> None:
         """Append one step of the current run to the history."""
         if capture.step != len(self.captures):
@@ -334,7 +305,11 @@ class Session:
         before = self.history[-1]
         after = np.asarray(capture.positions, np.int32)
         t = len(self.history)
-        at_goal = after == self.instance.goals
+        tasks = getattr(capture, "tasks", None)
+        self.tasks.append(None if tasks is None else Checkpoints.of(tasks, self.num_agents))
+        # "at its goal": on its current goal after the step (with checkpoints, a robot that
+        # just visited one is not: its current goal moved on)
+        at_goal = after == self.goals(t)
         arrived = np.where(at_goal & (before != after), t, self.arrivals[-1])
         arrived = np.where(at_goal, arrived, t)
         self.history.append(after)
@@ -391,8 +366,10 @@ class Session:
     def table_rows(self, step: int | None = None) -> list[RobotRow]:
         """The robot table at ``step`` (default: the cursor).
 
+        ``goal``: the robot's current goal (with checkpoints: the current checkpoint);
+        ``checkpoints``: ``visited/total`` of its checkpoint sequence (empty while unknown).
         ``step`` column: the robot's cost so far (DESIGN.md) — the step at which it last arrived
-        at its goal if it is there, else the current step; at the end it sums to the SOC.
+        at its current goal if it is there, else the current step; at the end it sums to the SOC.
         ``heuristic``: the single-agent shortest path length (BFS, 4-connected) start -> goal.
         ``last action``: the move the robot made in the step that led here (``wait`` when it did
         not move, whether it chose to wait or the env stopped it).
@@ -403,34 +380,46 @@ class Session:
         grid = self.instance.grid
         pos = grid.coords(self.history[step])
         starts = grid.coords(self.instance.starts)
-        goals = grid.coords(self.instance.goals)
+        goals = grid.coords(self.goals(step))
         lengths = self.instance.shortest_path_lengths()
         buckets = self.scenario.buckets[self.rows]
         actions = self.actions[step]
         arrivals = self.arrivals[step]
+        tasks = self.tasks[step]
+        done = None if tasks is None else np.minimum(tasks.cursor, tasks.lengths)
         return [RobotRow(i, tuple(pos[i]), tuple(starts[i]), tuple(goals[i]), int(arrivals[i]),
                          Action(int(actions[i])).name.lower() if step else "",
-                         int(lengths[i]), int(buckets[i]))
+                         int(lengths[i]), int(buckets[i]),
+                         None if tasks is None or done is None
+                         else (int(done[i]), int(tasks.lengths[i])))
                 for i in range(self.instance.num_agents)]
 
     def robot_at(self, row: int, col: int, step: int | None = None) -> int | None:
-        """The robot on cell ``(row, col)`` at ``step``, else the robot whose goal it is."""
+        """The robot on cell ``(row, col)`` at ``step``, else the robot whose current goal it
+        is, else a robot with a checkpoint there."""
         if self.instance is None:
             return None
         cell = self.instance.grid.cell_id(row, col)
         hit = np.flatnonzero(self.positions(step) == cell)
         if hit.size:
             return int(hit[0])
-        hit = np.flatnonzero(self.instance.goals == cell)
-        return int(hit[0]) if hit.size else None
+        hit = np.flatnonzero(self.goals(step) == cell)
+        if hit.size:
+            return int(hit[0])
+        tasks = self.tasks[self.cursor if step is None else step]
+        if tasks is None:
+            return None
+        hit = np.flatnonzero(tasks.cells == cell)
+        return int(tasks.owners()[hit[0]]) if hit.size else None
 
     def trajectory(self) -> Trajectory:
         """The run so far (for GIF export)."""
         if self.instance is None:
             raise ScenarioError("expected loaded agents, found none")
         plans = tuple(self.plans) if any(p is not None for p in self.plans) else None
+        tasks = tuple(self.tasks) if all(t is not None for t in self.tasks) else None
         return Trajectory(self.instance.grid, np.stack(self.history), self.instance.goals, plans,
-                          self.current_run.label if self.current_run else "")
+                          self.current_run.label if self.current_run else "", tasks)
 
     def summary(self) -> str:
         """One line for the status bar."""
@@ -438,7 +427,7 @@ class Session:
             return "no map: open a .map file"
         if self.instance is None:
             return f"map {self.grid.name} ({self.grid.width}x{self.grid.height}); open a .scen file"
-        at_goal = int((self.history[self.cursor] == self.instance.goals).sum())
+        at_goal = int((self.history[self.cursor] == self.goals()).sum())
         text = (f"step {self.cursor}/{self.last_step}   {at_goal}/{self.num_agents} robots at "
                 f"goal   buckets {self.bucket_text}")
         if self.record is not None:
