@@ -26,7 +26,7 @@ from multiprocessing.connection import Connection, wait
 from typing import Any
 
 from mapf_env.evaluation.records import EpisodeRecord
-from mapf_env.evaluation.sweep import (
+from mapf_env.evaluation.sweep_cells import (
     Cell,
     SweepConfig,
     failure_record,

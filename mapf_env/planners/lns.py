@@ -116,6 +116,7 @@ class LNSRefiner:
                 ok = False
                 break
             path = result.path
+            assert path is not None   # found
             new[a] = path
             self.table.set_path(a, path)
             self.role[a] = ROLE_HARD
