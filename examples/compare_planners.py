@@ -49,7 +49,8 @@ def main(argv: list[str] | None = None) -> None:
                and r.num_agents == max(counts)]
     plots.plot_runtime_over_steps(largest, args.out / "runtime_over_steps.png")
     plots.plot_soc_over_steps(largest, args.out / "soc_over_steps.png")
-    plots.plot_summary(records, args.out / "summary.png")
+    if plots.summary_worth_drawing(records):   # one agent count: the table says it all
+        plots.plot_summary(records, args.out / "summary.png")
     print(f"records and charts in {args.out}/")
 
 

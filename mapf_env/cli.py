@@ -126,16 +126,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(episode_table(records))
     save_records(records, out, stem="episodes")
     charts = _write_charts(records, out)
-    charts.append(_summary_chart(records, out))
+    charts += _summary_chart(records, out)
     print(f"records and charts written to {out.resolve()}: "
           + ", ".join(p.name for p in charts))
     return 0
 
 
-def _summary_chart(records: list, out: Path) -> Path:
+def _summary_chart(records: list, out: Path) -> list[Path]:
+    """The over-agent-counts chart, when the records span more than one count."""
     from mapf_env.evaluation import plots
 
-    return plots.plot_summary(records, out / "summary.png")
+    if not plots.summary_worth_drawing(records):
+        return []
+    return [plots.plot_summary(records, out / "summary.png")]
 
 
 # ---------------------------------------------------------------------------------------------

@@ -47,9 +47,9 @@ def test_cli__demo_runs_and_writes_outputs(tmp_path, capsys):
     assert all(r.success and r.num_agents == 20 for r in records)
     assert all(r.lower_bound_soc <= r.sum_of_costs for r in records)
     assert read_csv(out / "episodes.csv") == records
-    for name in ("runtime_over_steps.png", "soc_over_steps.png", "nodes_over_steps.png",
-                 "summary.png"):
+    for name in ("runtime_over_steps.png", "soc_over_steps.png", "nodes_over_steps.png"):
         assert (out / name).stat().st_size > 2000
+    assert not (out / "summary.png").exists()   # 20 robots only: one point per line is noise
     assert list(out.glob("*.map")) and list(out.glob("*.scen"))
 
 
@@ -221,7 +221,7 @@ def test_cli__bench_thesis_small(tmp_path, capsys):
     assert sorted(r.policy for r in records) == ["cbs", "pbs"]
     assert all(r.success and r.selection == "buckets 0" for r in records)
     assert read_json(out / "thesis.json") == records
-    assert (out / "runtime_n10.png").exists() and (out / "summary.png").exists()
+    assert (out / "runtime_n10.png").exists() and not (out / "summary.png").exists()  # one size
     assert "| robots |" in (out / "table.md").read_text()
 
 

@@ -38,8 +38,9 @@ def test_examples__compare_planners(tmp_path, capsys):
     assert "max s/step" in capsys.readouterr().out
     records = read_json(tmp_path / "compare.json")
     assert sorted(r.policy for r in records) == ["cbs", "pbs"]
-    for name in ("runtime_over_steps.png", "soc_over_steps.png", "summary.png"):
+    for name in ("runtime_over_steps.png", "soc_over_steps.png"):
         assert (tmp_path / name).stat().st_size > 0
+    assert not (tmp_path / "summary.png").exists()   # one agent count: no summary chart
 
 
 @pytest.mark.parametrize("name", ["run_expert", "compare_planners", "random_env", "train_ppo",

@@ -593,3 +593,38 @@ def test_mapf_env_gui_subcommand(qapp, files):
     assert seen["policies"] == ["CBS"]
 
 
+
+
+# -- starting without a display: one line, not Qt's abort -------------------------------------
+def test_display_problem_names_the_fix():
+    from mapf_env.gui.app import display_problem
+
+    def found(name):
+        return f"lib{name}.so"
+
+    def check(env, **kw):
+        kw.setdefault("find_library", found)
+        kw.setdefault("x11_connects", lambda display: True)
+        return display_problem(env, "linux", **kw)
+
+    assert "QT_QPA_PLATFORM=offscreen" in check({})
+    assert check({"QT_QPA_PLATFORM": "offscreen"}) is None
+    assert check({"DISPLAY": ":0"}) is None and check({"WAYLAND_DISPLAY": "wayland-0"}) is None
+    assert "libxcb-cursor0" in check({"DISPLAY": ":0"}, find_library=lambda name: None)
+    assert "':9'" in check({"DISPLAY": ":9"}, x11_connects=lambda display: False)
+    assert "no display" in check({"QT_QPA_PLATFORM": "xcb"})
+    assert display_problem({}, "darwin") is None   # macOS and Windows have their own platforms
+
+
+def test_gui_without_a_display_fails_with_one_line(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items()
+           if k not in ("QT_QPA_PLATFORM", "DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run([sys.executable, "-m", "mapf_env", "gui"], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert done.returncode == 2
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1 and "QT_QPA_PLATFORM=offscreen" in lines[0], done.stderr

@@ -4,7 +4,10 @@ The thesis's evaluator drew two charts over the steps of a run — planner runti
 — with one line per algorithm and the points marked; :func:`plot_runtime_over_steps` and
 :func:`plot_soc_over_steps` are those charts for any number of episode records. The thesis named
 plotting the generated / expanded node counts as future work: :func:`plot_nodes_over_steps`.
-:func:`plot_summary` aggregates over agent counts (success rate, runtime, SOC per policy).
+:func:`plot_summary` aggregates over agent counts (success rate, runtime, SOC per policy);
+a run at one agent count has no summary chart (:func:`summary_worth_drawing`). Lines differ in
+marker, dash pattern and width as well as colour (:func:`line_style`), so identical series
+(PBS and CBS on an easy instance) stay visible.
 
 Every function takes a list of :class:`~mapf_env.evaluation.records.EpisodeRecord` and returns the
 written path when ``path`` is given, else the matplotlib ``Figure``. They read records only.
@@ -23,7 +26,31 @@ import numpy as np
 from mapf_env.evaluation.records import EpisodeRecord
 
 NODE_FIELDS: tuple[str, ...] = ("hl_generated", "hl_expanded", "ll_generated", "ll_expanded")
+#: Readable names of the PlannerStats node counters (panel titles and axis labels).
+NODE_TITLES: dict[str, str] = {
+    "hl_generated": "High-level nodes generated",
+    "hl_expanded": "High-level nodes expanded",
+    "ll_generated": "Low-level nodes generated",
+    "ll_expanded": "Low-level nodes expanded",
+}
 _MARKERS = "osD^v<>pX*"
+_DASHES = ("-", "--", ":", "-.")
+
+
+def line_style(k: int) -> dict[str, Any]:
+    """Matplotlib line options of the ``k``-th line of a chart, distinct in every channel but
+    colour: marker, dash pattern, width and marker size all change with ``k``, and markers after
+    the first line are hollow. Two identical series (PBS and CBS both optimal on an easy
+    instance) then still show both: a thick solid line with filled markers under a thinner
+    dashed one with hollow markers."""
+    return {
+        "marker": _MARKERS[k % len(_MARKERS)],
+        "linestyle": _DASHES[k % len(_DASHES)],
+        "linewidth": max(0.9, 2.4 - 0.6 * k),
+        "markersize": max(3.0, 6.5 - 1.5 * k),
+        "markerfacecolor": None if k == 0 else "none",
+        "zorder": 2 + k,   # later (thinner) lines on top
+    }
 
 
 def _figure(rows: int = 1, cols: int = 1, size: tuple[float, float] = (7.0, 4.0)) -> Any:
@@ -85,8 +112,7 @@ def _over_steps(ax: Any, records: Sequence[EpisodeRecord], value: str, ylabel: s
         if xs.size == 0:
             continue
         positive |= bool((ys > 0).any())
-        ax.plot(xs, ys, marker=_MARKERS[k % len(_MARKERS)], markersize=3, linewidth=1.2,
-                label=label)
+        ax.plot(xs, ys, label=label, **line_style(k))
         for step in (s.step for s in record.steps if s.failure):
             # a failed call has no plan: a vertical mark, so the gap is not mistaken for no data
             ax.axvline(step, color="red", alpha=0.25, linestyle=":", linewidth=1)
@@ -135,8 +161,9 @@ def plot_nodes_over_steps(records: Sequence[EpisodeRecord], path: str | Path | N
     fig, axes = _figure(rows, cols, size=(5.5, 3.5))
     for k, name in enumerate(fields):
         ax = axes[k // cols, k % cols]
-        _over_steps(ax, records, name, name.replace("_", " "), log_scale)
-        ax.set_title(name)
+        heading = NODE_TITLES.get(name, name.replace("_", " "))
+        _over_steps(ax, records, name, heading.lower() + " per step", log_scale)
+        ax.set_title(heading)
     for k in range(len(fields), rows * cols):
         axes[k // cols, k % cols].set_visible(False)
     fig.suptitle(title or "Search nodes over steps")
@@ -172,9 +199,20 @@ _SUMMARY_PANELS = (("success_rate", "success rate", False),
                    ("soc", "sum of costs (solved episodes)", False))
 
 
+def summary_worth_drawing(records: Sequence[EpisodeRecord]) -> bool:
+    """Whether :func:`plot_summary` has a line to draw: some policy ran at two or more agent
+    counts. A single-size run would give one point per policy, which the episode table says
+    better, so the package's commands and examples skip the chart then."""
+    counts: dict[str, set[int]] = defaultdict(set)
+    for r in records:
+        counts[r.policy].add(r.num_agents)
+    return any(len(ns) > 1 for ns in counts.values())
+
+
 def plot_summary(records: Sequence[EpisodeRecord], path: str | Path | None = None, *,
                  title: str | None = None) -> Any:
-    """Success rate, max runtime per step and SOC over agent counts, one line per policy."""
+    """Success rate, max runtime per step and SOC over agent counts, one line per policy
+    (worth drawing when :func:`summary_worth_drawing`)."""
     table = summarize(records)
     fig, axes = _figure(1, len(_SUMMARY_PANELS), size=(4.5, 3.6))
     for k, (key, ylabel, log_scale) in enumerate(_SUMMARY_PANELS):
@@ -182,7 +220,7 @@ def plot_summary(records: Sequence[EpisodeRecord], path: str | Path | None = Non
         for j, (policy, by_n) in enumerate(table.items()):
             ns = sorted(by_n)
             ys = [by_n[n][key] for n in ns]
-            ax.plot(ns, ys, marker=_MARKERS[j % len(_MARKERS)], label=policy)
+            ax.plot(ns, ys, label=policy, **line_style(j))
         ax.set_xlabel("agents")
         ax.set_ylabel(ylabel)
         if key == "success_rate":

@@ -203,6 +203,7 @@ def write_outputs(records: Sequence[EpisodeRecord], out: str | Path, *,
         scen, rs = by_n[n_max]
         written["nodes"] = plots.plot_nodes_over_steps(
             rs, out / f"nodes_n{n_max}.png", title=f"Search nodes over steps, {scen}, {n_max} robots")
-    written["summary"] = plots.plot_summary(records, out / "summary.png",
-                                            title="Thesis experiment over robot counts")
+    if plots.summary_worth_drawing(records):   # one robot count: one point per line
+        written["summary"] = plots.plot_summary(records, out / "summary.png",
+                                                title="Thesis experiment over robot counts")
     return written

@@ -3,8 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 
 DESCRIPTION = ("Open the simulation window: load a MovingAI map and scenario, pick buckets, a "
                "planner or a trained model, and watch the robots move; step back and forth, "
@@ -82,20 +83,91 @@ def configure(window, args: argparse.Namespace) -> None:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    """Open the window and run the Qt event loop; returns the exit code."""
-    return _run(build_parser().parse_args(argv))
+    """Open the window and run the Qt event loop; returns the exit code (2, with a one-line
+    message on stderr, when the GUI cannot start)."""
+    from mapf_env.errors import MapfEnvError
+
+    try:
+        return _run(build_parser().parse_args(argv))
+    except MapfEnvError as exc:
+        print(f"mapf-env gui: error: {exc}", file=sys.stderr)
+        return 2
+
+
+def _x11_connects(display: str) -> bool | None:
+    """Whether libxcb can open ``display`` (None: libxcb itself is not loadable)."""
+    import ctypes
+    import ctypes.util
+
+    name = ctypes.util.find_library("xcb")
+    if name is None:
+        return None
+    try:
+        xcb = ctypes.CDLL(name)
+    except OSError:
+        return None
+    xcb.xcb_connect.restype = ctypes.c_void_p
+    xcb.xcb_connect.argtypes = [ctypes.c_char_p, ctypes.c_void_p]
+    xcb.xcb_connection_has_error.argtypes = [ctypes.c_void_p]
+    xcb.xcb_disconnect.argtypes = [ctypes.c_void_p]
+    conn = xcb.xcb_connect(display.encode(), None)
+    try:
+        return xcb.xcb_connection_has_error(conn) == 0
+    finally:
+        xcb.xcb_disconnect(conn)
+
+
+def display_problem(environ: Mapping[str, str] | None = None, platform: str | None = None,
+                    find_library: Callable[[str], str | None] | None = None,
+                    x11_connects: Callable[[str], bool | None] = _x11_connects) -> str | None:
+    """Why Qt would abort at start on this machine, or None.
+
+    Qt does not raise when it cannot open a display or load its platform plugin: it prints a
+    few lines and aborts the process (SIGABRT). On Linux two causes are common enough to check
+    first: no display at all (``DISPLAY`` and ``WAYLAND_DISPLAY`` unset, as over plain ssh or in
+    CI) or an X display that does not answer (tried with libxcb, as Qt would), and Qt 6's X11
+    plugin without ``libxcb-cursor0``. A platform chosen with
+    ``QT_QPA_PLATFORM`` other than xcb / wayland (``offscreen``, ``vnc``...) needs neither.
+    """
+    environ = os.environ if environ is None else environ
+    platform = sys.platform if platform is None else platform
+    if find_library is None:
+        import ctypes.util
+
+        find_library = ctypes.util.find_library
+    chosen = environ.get("QT_QPA_PLATFORM", "").split(":")[0].strip().lower()
+    if not platform.startswith("linux") or chosen not in ("", "xcb", "wayland"):
+        return None
+    x11, wayland = bool(environ.get("DISPLAY")), bool(environ.get("WAYLAND_DISPLAY"))
+    headless = ("no display (DISPLAY and WAYLAND_DISPLAY are unset): run it on a desktop or "
+                "over ssh -X, or headless with QT_QPA_PLATFORM=offscreen")
+    if (chosen == "" and not (x11 or wayland)) or (chosen == "xcb" and not x11) or (
+            chosen == "wayland" and not wayland):
+        return headless
+    if chosen == "xcb" or (chosen == "" and not wayland):
+        if find_library("xcb-cursor") is None:
+            return ("Qt's X11 plugin needs libxcb-cursor0, which is not installed "
+                    "(Debian/Ubuntu: sudo apt install libxcb-cursor0)")
+        if x11_connects(environ["DISPLAY"]) is False:
+            return (f"cannot connect to the X display {environ['DISPLAY']!r}: check DISPLAY (and "
+                    "xauth over ssh), or run headless with QT_QPA_PLATFORM=offscreen")
+    return None
 
 
 def _run(args: argparse.Namespace) -> int:
+    from mapf_env.errors import MapfEnvError
+
     try:
         from PySide6.QtWidgets import QApplication
     except ImportError as exc:  # pragma: no cover - depends on the install
-        from mapf_env.errors import MapfEnvError
-
         raise MapfEnvError("the GUI needs PySide6: pip install 'mapf_env[gui]'") from exc
 
     from mapf_env.gui.window import MainWindow
 
+    if QApplication.instance() is None:
+        problem = display_problem()
+        if problem is not None:
+            raise MapfEnvError(f"the GUI cannot start: {problem}")
     app = QApplication.instance() or QApplication(sys.argv[:1])
     app.setApplicationName("mapf_env")
     window = MainWindow()

@@ -34,6 +34,7 @@ from PySide6.QtWidgets import (
     QWidget,
 )
 
+from mapf_env.evaluation.plots import line_style
 from mapf_env.gui.session import CHART_METRICS, TABLE_COLUMNS, RobotRow, RunSeries
 
 _NUMERIC = {0, 5, 7, 8}  # columns sorted as numbers (id, step, heuristic, bucket)
@@ -206,8 +207,9 @@ class _Chart(FigureCanvasQTAgg):
                 x, y = run.column(metric)
                 keep = ~np.isnan(y)
                 if keep.any():
-                    ax.plot(x[keep], y[keep], marker="o", ms=3, lw=1.2, label=run.label,
-                            color=f"C{k % 10}")
+                    # distinct marker / dashes / width: identical runs both stay visible
+                    ax.plot(x[keep], y[keep], label=run.label, color=f"C{k % 10}",
+                            **line_style(k))
                     plotted = True
             line.set_xdata([cursor, cursor])
             if metric.startswith(("hl_", "ll_")) and plotted:
