@@ -61,6 +61,48 @@ _SCHEMA: dict[type, list[tuple[str, Any]]] = {
 }
 
 
+def _flat(cls: Any) -> bool:
+    """A message of only 8-byte primitives (``Position``): its fields lie back to back."""
+    return isinstance(cls, type) and all(kind in ("q", "d") for _, kind in _SCHEMA[cls])
+
+
+def _compile(cls: type) -> list[tuple[Any, ...]]:
+    """The schema of ``cls`` as operations. Runs of 8-byte fields (and nested all-8-byte
+    messages) become one ``struct`` call after one alignment to 8: no padding can occur inside
+    such a run, so this is the same encoding, with one Python call instead of one per field."""
+    ops: list[tuple[Any, ...]] = []
+    run: list[tuple[str, Any]] = []
+    codes = ""
+
+    def flush() -> None:
+        nonlocal run, codes
+        if run:
+            ops.append(("run", struct.Struct("<" + codes), struct.Struct(">" + codes), run))
+            run, codes = [], ""
+
+    for name, kind in _SCHEMA[cls]:
+        if kind in ("q", "d"):
+            run.append((name, None))
+            codes += kind
+        elif _flat(kind):
+            run.append((name, kind))
+            codes += "".join(k for _, k in _SCHEMA[kind])
+        else:
+            flush()
+            if isinstance(kind, tuple):
+                ops.append(("seq", name, kind[1]))
+            elif isinstance(kind, str):
+                ops.append(("str" if kind == "str" else "prim", name, kind))
+            else:
+                ops.append(("msg", name, kind))
+    flush()
+    return ops
+
+
+_OPS = {cls: _compile(cls) for cls in _SCHEMA}
+_FIELDS = {cls: [name for name, _ in _SCHEMA[cls]] for cls in _SCHEMA}
+
+
 def positions_array(values: Any) -> np.ndarray:
     """A :data:`POSITION_DTYPE` array from a record array, a list of ``Position`` or an
     ``(n, 2)`` / ``(n, 3)`` array of ``(pos_x, pos_y[, theta])``."""
@@ -102,17 +144,26 @@ class _Writer:
         self.buf += raw
 
     def message(self, cls: type, msg: Any) -> None:
-        for name, kind in _SCHEMA[cls]:
-            value = getattr(msg, name)
-            if isinstance(kind, str):
-                if kind == "str":
-                    self.string(value)
-                else:
-                    self.prim(kind, value)
-            elif isinstance(kind, tuple):
-                self.sequence(kind[1], value)
+        for op in _OPS[cls]:
+            kind = op[0]
+            if kind == "run":
+                values: list[Any] = []
+                for name, sub in op[3]:
+                    value = getattr(msg, name)
+                    if sub is None:
+                        values.append(value)
+                    else:
+                        values.extend(getattr(value, f) for f in _FIELDS[sub])
+                self.align(8)
+                self.buf += op[1].pack(*values)
+            elif kind == "seq":
+                self.sequence(op[2], getattr(msg, op[1]))
+            elif kind == "str":
+                self.string(getattr(msg, op[1]))
+            elif kind == "prim":
+                self.prim(op[2], getattr(msg, op[1]))
             else:
-                self.message(kind, value)
+                self.message(op[2], getattr(msg, op[1]))
 
     def sequence(self, cls: type, values: Any) -> None:
         if cls is m.Position:
@@ -179,14 +230,31 @@ class _Reader:
 
     def message(self, cls: type, what: str) -> Any:
         values = {}
-        for name, kind in _SCHEMA[cls]:
-            label = f"{what}.{name}"
-            if isinstance(kind, str):
-                values[name] = self.string(label) if kind == "str" else self.prim(kind, label)
-            elif isinstance(kind, tuple):
-                values[name] = self.sequence(kind[1], label)
+        for op in _OPS[cls]:
+            kind = op[0]
+            if kind == "run":
+                packer = op[1] if self.order == "<" else op[2]
+                self.align(8)
+                self.need(packer.size, what)
+                flat = packer.unpack_from(self.data, self.pos)
+                self.pos += packer.size
+                k = 0
+                for name, sub in op[3]:
+                    if sub is None:
+                        values[name] = flat[k]
+                        k += 1
+                    else:
+                        n = len(_FIELDS[sub])
+                        values[name] = sub(*flat[k:k + n])
+                        k += n
+            elif kind == "seq":
+                values[op[1]] = self.sequence(op[2], f"{what}.{op[1]}")
+            elif kind == "str":
+                values[op[1]] = self.string(f"{what}.{op[1]}")
+            elif kind == "prim":
+                values[op[1]] = self.prim(op[2], f"{what}.{op[1]}")
             else:
-                values[name] = self.message(kind, label)
+                values[op[1]] = self.message(op[2], f"{what}.{op[1]}")
         return cls(**values)
 
     def sequence(self, cls: type, what: str) -> Any:
@@ -201,7 +269,7 @@ class _Reader:
             return arr.astype(POSITION_DTYPE)   # a copy that owns its memory, native order
         smallest = 1 if cls is m.CheckpointInfo else 8
         self.need(n * smallest, what)   # no element is smaller: a bad count fails here
-        return [self.message(cls, f"{what}[{i}]") for i in range(n)]
+        return [self.message(cls, what) for _ in range(n)]
 
 
 def decode(cls: type, data: bytes) -> Any:

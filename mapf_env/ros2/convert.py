@@ -221,10 +221,14 @@ def solution_message(result: PlanResult, decoded: DecodedInstance, algorithm: st
     (its planned cells from its position to its goal) when solved, none otherwise."""
     width = decoded.instance.grid.width
     paths = []
-    if result.solved:
-        paths = [m.PathInfo(step=decoded.step, robot_id=int(rid),
-                            path=positions_of_cells(width, path))
-                 for rid, path in zip(decoded.robot_ids, result.paths, strict=True)]
+    if result.solved and result.paths:
+        # one conversion for all cells, then a view per robot (100 small numpy calls cost ms)
+        lengths = [len(p) for p in result.paths]
+        every = positions_of_cells(width, np.concatenate(result.paths))
+        bounds = np.cumsum([0, *lengths])
+        step = decoded.step
+        paths = [m.PathInfo(step=step, robot_id=int(rid), path=every[bounds[k]:bounds[k + 1]])
+                 for k, rid in enumerate(decoded.robot_ids.tolist())]
     return m.MAPFSolution(id=decoded.id, step=decoded.step, name_algorithm=algorithm, paths=paths,
                           statistics=statistic_info(result.stats, decoded.step))
 
@@ -246,15 +250,21 @@ def result_of_solution(msg: m.MAPFSolution, instance: Instance, robot_ids: Seque
         if int(info.robot_id) in by_robot:
             raise MessageError(f"expected one path per robot, found two for robot {info.robot_id}")
         by_robot[int(info.robot_id)] = info
-    paths = []
+    ordered = []
     for rid in robot_ids:
         found = by_robot.get(int(rid))
         if found is None:
             raise MessageError(f"expected a path for robot {int(rid)}, found paths for "
                                f"{sorted(by_robot)[:8]}")
-        cells = cells_of_positions(grid.width, grid.height, found.path, f"robot {rid}'s path")
-        paths.append(cells.astype(np.int32))
-    costs = [max(len(p) - 1, 0) for p in paths]
+        ordered.append(positions_array(found.path))
+    lengths = [len(p) for p in ordered]
+    if min(lengths, default=1) == 0:
+        raise MessageError(f"expected a non-empty path for every robot, found an empty one for "
+                           f"robot {int(robot_ids[lengths.index(0)])}")
+    cells = cells_of_positions(grid.width, grid.height, np.concatenate(ordered),
+                               "every path's cells").astype(np.int32)
+    paths = np.split(cells, np.cumsum(lengths)[:-1])
+    costs = [max(n - 1, 0) for n in lengths]
     stats.makespan = max(costs, default=0)
     return PlanResult("solved", paths, stats)
 
