@@ -190,7 +190,9 @@ def record_demonstrations(map: Any, scen: Any = None, *, num_agents: int | None 
     rng = np.random.default_rng(seed)
     agents = env.possible_agents
     n = len(agents)
-    scale = _obs_scale(obs_radius, env.observation_space(agents[0]).shape[0])
+    shape = env.observation_space(agents[0]).shape
+    assert shape is not None, "the env's observation space is a Box"
+    scale = _obs_scale(obs_radius, shape[0])
     chunks: dict[str, list[np.ndarray]] = {k: [] for k in ("observations", "actions", "masks",
                                                            "rewards", "returns", "episode",
                                                            "step", "agent")}
@@ -346,7 +348,8 @@ def behaviour_cloning(policy: Any, demos: Demonstrations, *, epochs: int = 5,
                     out_of_time = True
                     break
             seen = max(1, min(m, (b + 1) * batch_size))
-            summary = CloningEpoch(epoch, *(sums / seen).tolist(),
+            means = (sums / seen).tolist()
+            summary = CloningEpoch(epoch, means[0], means[1], means[2], means[3],
                                    seconds=time.perf_counter() - t0)
             history.append(summary)
             if on_epoch is not None:
@@ -355,21 +358,3 @@ def behaviour_cloning(policy: Any, demos: Demonstrations, *, epochs: int = 5,
                 break
     policy.set_training_mode(False)
     return history
-
-
-def cloning_accuracy(policy: Any, demos: Demonstrations, batch_size: int = 4096) -> float:
-    """Fraction of samples whose masked argmax action equals the expert's label."""
-    from mapf_env.rl.policy import action_logits
-
-    device = policy.device
-    correct = 0
-    policy.set_training_mode(False)
-    with torch.no_grad():
-        for start in range(0, len(demos), batch_size):
-            sl = slice(start, start + batch_size)
-            obs = torch.as_tensor(demos.windows(sl), device=device)
-            masks = torch.as_tensor(demos.masks[sl], device=device)
-            logits = action_logits(policy, obs).masked_fill(~masks, -1e8)
-            pred = logits.argmax(1).cpu().numpy()
-            correct += int((pred == demos.actions[sl]).sum())
-    return correct / max(1, len(demos))
