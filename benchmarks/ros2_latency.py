@@ -104,10 +104,12 @@ def main() -> int:
 
     domain = 100 + os.getpid() % 130
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    log = open(Path(os.environ.get("TMPDIR", "/tmp")) / f"ros2_latency_{domain}.log", "wb")
-    proc = subprocess.Popen([sys.executable, "-m", "mapf_env", "ros2", "planner", "--planner",
-                             args.planner, "--domain-id", str(domain), "--log-level", "WARNING"],
-                            cwd=REPO, env=env, stdout=log, stderr=subprocess.STDOUT)
+    log_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"ros2_latency_{domain}.log"
+    with log_path.open("wb") as log:
+        proc = subprocess.Popen([sys.executable, "-m", "mapf_env", "ros2", "planner", "--planner",
+                                 args.planner, "--domain-id", str(domain), "--log-level",
+                                 "WARNING"], cwd=REPO, env=env, stdout=log,
+                                stderr=subprocess.STDOUT)
     node = Node("ros2_latency", domain_id=domain)
     try:
         client = PlannerClient(node, resend_after_s=30.0, give_up_after_s=120.0)
@@ -140,7 +142,6 @@ def main() -> int:
             proc.wait(timeout=10)
         except subprocess.TimeoutExpired:
             proc.kill()
-        log.close()
 
     def row(label, values):
         a = np.asarray(values) * 1e3

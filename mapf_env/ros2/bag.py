@@ -295,7 +295,7 @@ def _arrivals(at_goal: np.ndarray) -> np.ndarray:
 
 
 def _custom_data(path: str | Path) -> dict[str, str]:
-    from ruamel.yaml import YAML  # rosbags's own YAML library
+    from ruamel.yaml import YAML  # type: ignore[import-not-found]  # rosbags's YAML library
 
     meta = YAML(typ="safe").load((Path(path) / "metadata.yaml").read_text(encoding="utf-8"))
     data = dict((meta or {}).get("rosbag2_bagfile_information", {}).get("custom_data") or {})
