@@ -44,7 +44,7 @@ def parallel_env(map: GridMap | str | os.PathLike,
                  scenario_kind: str = "random", tile_size: int = 8,
                  observations: bool = True, task_mode: str = "one_shot",
                  goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
-                 tasks: Any = None) -> MAPFParallelEnv:
+                 tasks: Any = None, info_action_mask: bool = True) -> MAPFParallelEnv:
     """The PettingZoo ``ParallelEnv``; see :class:`mapf_env.envs.MAPFParallelEnv` for arguments."""
     from mapf_env.envs.parallel import MAPFParallelEnv
 
@@ -54,7 +54,7 @@ def parallel_env(map: GridMap | str | os.PathLike,
         action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
         scenario_kind=scenario_kind, tile_size=tile_size, observations=observations,
         task_mode=task_mode, goals=goals, starts=starts, num_checkpoints=num_checkpoints,
-        tasks=tasks)
+        tasks=tasks, info_action_mask=info_action_mask)
 
 
 def env(map: GridMap | str | os.PathLike,
@@ -67,8 +67,8 @@ def env(map: GridMap | str | os.PathLike,
         scenario_kind: str = "random", tile_size: int = 8,
         observations: bool = True, task_mode: str = "one_shot",
         goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
-        tasks: Any = None) -> AECEnv:
-    """The AEC env (PettingZoo's standard wrappers around the parallel env; same arguments)."""
+        tasks: Any = None, info_action_mask: bool = True) -> AECEnv:
+    """The native AEC env (:class:`mapf_env.envs.MAPFAECEnv`; the parallel env's arguments)."""
     from mapf_env.envs.aec import env as _aec
 
     return _aec(
@@ -77,7 +77,7 @@ def env(map: GridMap | str | os.PathLike,
         action_mask_in_obs=action_mask_in_obs, sample_agents=sample_agents,
         scenario_kind=scenario_kind, tile_size=tile_size, observations=observations,
         task_mode=task_mode, goals=goals, starts=starts, num_checkpoints=num_checkpoints,
-        tasks=tasks)
+        tasks=tasks, info_action_mask=info_action_mask)
 
 
 __all__ = [
