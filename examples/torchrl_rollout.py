@@ -11,7 +11,7 @@ What to set (docs/rl-clients.md):
   policy over ``[N, ...]`` tensors); ``ONE_GROUP_PER_AGENT`` was about 2x faster per step at 100
   robots in the issue's measurement (the wrapper clones specs per group member).
 
-    python examples/torchrl_rollout.py --agents 8 --steps 50
+    python examples/torchrl_rollout.py --agents 100 --steps 20   # both groupings, steps/s
 """
 
 from __future__ import annotations
@@ -56,9 +56,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--agents", type=int, default=8)
     ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--map", default="empty-16-16")
     args = ap.parse_args()
     for per_agent in (False, True):
-        env = make_env(args.agents, one_group_per_agent=per_agent, max_cycles=4 * args.steps)
+        env = make_env(args.agents, map=args.map, one_group_per_agent=per_agent,
+                       max_cycles=4 * args.steps)
         env.rollout(2, masked_random_policy)   # warm-up
         start = time.perf_counter()
         env.rollout(args.steps, masked_random_policy, break_when_any_done=False)
