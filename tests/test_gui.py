@@ -224,6 +224,7 @@ def test_episode_to_the_end_table_sums_to_the_records_soc(loaded):
     rows = table(loaded)
     assert all(r["position"] == r["goal"] for r in rows)
     assert sum(int(r["step"]) for r in rows) == record.sum_of_costs
+    assert loaded.table.isColumnHidden(4)   # one goal per robot: no checkpoints column
     # The charts: one line for the run, one point per planner call, the planner's own numbers.
     loaded.refresh_charts()
     runtime = loaded.charts.main.series(0)
@@ -318,6 +319,7 @@ def test_checkpoints_are_drawn_and_listed(loaded, monkeypatch, tmp_path):
     assert run_steps(loaded, 1) == 1
     loaded.jump_to(0)
     assert {r["checkpoints"] for r in table(loaded)} == {"1/2"}   # the starts: visited at once
+    assert not loaded.table.isColumnHidden(4)
     assert loaded.grid_view.canvas.checkpoints is not None
     assert loaded.start()
     assert wait_until(lambda: loaded.session.record is not None and not loaded.run.playing, 60)

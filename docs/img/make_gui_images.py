@@ -13,6 +13,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 HERE = Path(__file__).resolve().parent
 DATA = Path(os.environ.get("MAPF_ENV_DATA", HERE.parents[2] / "shared" / "movingai"))
@@ -87,12 +89,41 @@ def main() -> int:
     window.refresh_charts()
     window.screenshot(HERE / "gui-charts.png", window.charts)
     gif = HERE / "episode-warehouse-100.gif"
-    window.export_animation(gif, substeps=5, tile_size=5, fps=15, selected=None, paths=False)
+    window.export_animation(gif, substeps=5, fps=10, selected=None, paths=False)  # 8 px per cell
     print(f"{gif.name}: {gif.stat().st_size / 1e6:.2f} MB")
     crop = HERE / "episode-warehouse-100-crop.gif"
     window.export_animation(crop, substeps=10, tile_size=10, fps=20, window=(0, 0, 32, 56),
                             selected=None, paths=True)
     print(f"{crop.name}: {crop.stat().st_size / 1e6:.2f} MB")
+
+    # Lifelong warehouse tasks (pick at a shelf, drop at a station), RHCR: the checkpoints,
+    # zoomed in on the robot that has visited the most, its checkpoints gold.
+    window.set_task_options("lifelong", "warehouse", 1)
+    window.set_policy("rhcr")   # windowed PBS: the lifelong expert (PBS itself fails here)
+    window.zoom_fit()
+    run_steps(window, 40)
+    tasks = window.session.tasks[window.session.cursor]
+    grid = window.session.instance.grid
+
+    def span(i: int) -> tuple[int, np.ndarray]:
+        cells, _ = tasks.of_agent(i)
+        rc = grid.coords(np.append(cells, window.session.positions()[i]))
+        return int(np.ptp(rc, axis=0).max()), rc.mean(axis=0)
+
+    # a robot that has visited a checkpoint and whose checkpoints fit one view
+    visited = [i for i in range(tasks.num_agents) if tasks.cursor[i] >= 1] or [0]
+    busiest = min(visited, key=lambda i: span(i)[0])
+    centre = span(busiest)[1]
+    window.select_robot(busiest)
+    window.set_path_mode("selected")
+    while window.grid_view.tile_size < 14:
+        window.zoom_in()
+    ts = view.tile_size
+    view.horizontalScrollBar().setValue(int(centre[1] * ts) - view.viewport().width() // 2)
+    view.verticalScrollBar().setValue(int(centre[0] * ts) - view.viewport().height() // 2)
+    app.processEvents()
+    window.screenshot(HERE / "gui-checkpoints.png", view.viewport())
+    print(f"lifelong: robot {busiest} visited {int(tasks.cursor[busiest])} checkpoints in 40 steps")
     window.close()
     return 0
 

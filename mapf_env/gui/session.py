@@ -290,6 +290,14 @@ class Session:
         """The checkpoints of the start state (the run's worker reports them after reset)."""
         self.tasks[0] = None if tasks is None else Checkpoints.of(tasks, self.num_agents)
 
+    @property
+    def has_sequences(self) -> bool:
+        """Whether the robots have more than one goal to show: lifelong, or some robot with
+        several checkpoints (else the checkpoints column and squares add nothing)."""
+        tasks = next((t for t in self.tasks if t is not None), None)
+        return tasks is not None and (tasks.mode == "lifelong"
+                                      or tasks.cells.shape[0] > tasks.num_agents)
+
     def goals(self, step: int | None = None) -> np.ndarray:
         """Each robot's current goal at ``step``: its current checkpoint when known, else the
         scenario's goal."""

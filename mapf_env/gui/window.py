@@ -27,7 +27,7 @@ from mapf_env.gui.controls import HELP_TEXT, MODEL_CHOICE, PATH_MODES, ControlsP
 from mapf_env.gui.grid_view import GridView
 from mapf_env.gui.panels import ChartsPanel, RobotTable
 from mapf_env.gui.playback import RunController
-from mapf_env.gui.session import Session
+from mapf_env.gui.session import TABLE_COLUMNS, Session
 from mapf_env.gui.worker import EpisodeWorker
 
 
@@ -345,6 +345,7 @@ class MainWindow(QMainWindow):
     def show_step(self) -> None:
         s = self.session
         self.table.set_rows(s.table_rows())
+        self.table.setColumnHidden(TABLE_COLUMNS.index("checkpoints"), not s.has_sequences)
         if self.selected is not None:
             self.table.select_robot(self.selected)
         self.update_canvas()
