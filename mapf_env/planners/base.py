@@ -133,6 +133,11 @@ class Deadline:
         self.end = self.start + self.limit
         self.cancel: threading.Event | None = getattr(_CANCEL, "event", None)
 
+    @classmethod
+    def until(cls, end: float) -> Deadline:
+        """The deadline that expires at the absolute ``time.perf_counter()`` value ``end``."""
+        return cls(end - time.perf_counter())
+
     def expired(self) -> bool:
         if self.cancel is not None and self.cancel.is_set():
             return True

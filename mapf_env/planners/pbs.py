@@ -193,10 +193,8 @@ class _Search:
     # -- low level ------------------------------------------------------------------------------
     def _plan(self, agent: int, role: np.ndarray) -> SippResult:
         started = time.perf_counter()
-        # SIPP itself only looks at the clock every 256 expansions and cannot see a cancel
-        if self.deadline.expired():
-            raise _Failed("timeout")
-        result = self.sipp.plan(agent, self.table, role, deadline=self.deadline.end)
+        # SIPP looks at the deadline (and its cancel scope) before it starts and between chunks
+        result = self.sipp.plan(agent, self.table, role, deadline=self.deadline)
         self.time_sipp += time.perf_counter() - started
         self.stats.ll_calls += 1
         self.stats.ll_generated += result.generated

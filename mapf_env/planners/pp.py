@@ -128,9 +128,7 @@ def _attempt(instance: Instance, sipp: SIPP, order: np.ndarray, deadline: Deadli
     role = np.full(n, ROLE_IGNORE, dtype=np.int8)
     paths: list[np.ndarray | None] = [None] * n
     for agent in order.tolist():
-        if deadline.expired():  # SIPP itself only looks every 256 expansions
-            return "timeout", [], agent
-        result = sipp.plan(agent, table, role, deadline=deadline.end)
+        result = sipp.plan(agent, table, role, deadline=deadline)   # looks at the deadline first
         stats.ll_calls += 1
         stats.ll_generated += result.generated
         stats.ll_expanded += result.expanded

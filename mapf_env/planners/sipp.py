@@ -21,14 +21,15 @@ then the most recently generated node. The path returned is therefore shortest (
 earliest possible time) and, among the ones the search distinguishes, has fewest collisions with
 the soft paths. It has no trailing waits.
 
-A deadline (an absolute :func:`time.perf_counter` value) is checked at the first expansion and
-every 256 expansions after it, and a node budget bounds memory.
+Time limit: the package's one deadline scheme (:class:`~mapf_env.planners.base.Deadline`, as the
+space-time A*): the kernel is resumable, its state lives in the workspace, and it pauses after
+every :data:`CHUNK` expansions so that the driver can look at the deadline (and its cancel scope);
+a node budget bounds memory.
 """
 
 from __future__ import annotations
 
 import math
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
@@ -38,6 +39,7 @@ import numpy as np
 from mapf_env.core.heap import heap_pop, heap_push
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
+from mapf_env.planners.base import Deadline
 from mapf_env.planners.reservation import (
     E_A,
     E_AGENT,
@@ -57,23 +59,18 @@ __all__ = ["SIPP", "SippResult", "SippWorkspace", "sipp_search", "SIPP_FOUND", "
 
 SIPP_FOUND = 0
 SIPP_NO_PATH = 1
-SIPP_TIMEOUT = 2
+SIPP_TIMEOUT = 2   # decided by the driver between kernel calls
 SIPP_NODE_LIMIT = 3
+_PAUSED = 4
 _STATUS_NAMES = ("found", "no_path", "timeout", "node_limit")
 
 _FIELD_BITS = 21
 _FIELD_MAX = (1 << _FIELD_BITS) - 1
-_CHECK_EVERY = 255  # expansions between deadline checks, minus one (a bit mask)
+#: Expansions per kernel call between deadline checks (the kernel is resumable, as A*'s).
+CHUNK = 1024
 
 # node pool columns
 _CELL, _IV, _T, _CONF, _PARENT = 0, 1, 2, 3, 4
-
-
-@nb.njit(cache=True)
-def _now() -> float:
-    with nb.objmode(t="float64"):
-        t = time.perf_counter()
-    return t
 
 
 # per-cell columns of the workspace's ``cells`` array (valid when column 0 equals the stamp)
@@ -219,68 +216,91 @@ def _reconstruct(pool, goal_node):
     return path
 
 
-@nb.njit(cache=True)
+# meta slots of a (resumable) search: what must survive between kernel calls
+_M_STARTED, _M_SIZE, _M_GENERATED, _M_EXPANDED, _M_NUM_IV, _M_NUM_COMPACT, _M_HOLDING, \
+    _M_RESULT = range(8)
+META_FIELDS = 8
+
+
+@nb.njit(cache=True, nogil=True)
 def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo, iv_hi, iv_best,
-                compact, scratch, deadline, max_nodes):
-    """SIPP from ``start`` to ``goal`` against the hard and soft paths of a reservation table.
+                compact, scratch, pool, heap_keys, heap_nodes, meta, budget, max_nodes):
+    """Run (or resume) SIPP from ``start`` to ``goal`` against the hard and soft paths of a
+    reservation table, for at most ``budget`` expansions.
 
     Args:
         neighbors: ``(cells, 5)`` int32 neighbour table (column 0 = wait, ignored here).
         h: ``(cells,)`` int32 BFS distance to ``goal``.
         ent, head, role: the :class:`~.reservation.PathTable` arrays and a role per agent.
         cells .. scratch, stamp: a :class:`SippWorkspace`'s arrays and a fresh stamp.
-        deadline: absolute ``time.perf_counter()`` value (``inf`` for none).
-        max_nodes: generated-node budget.
+        pool, heap_keys, heap_nodes: the node pool ``(n, 5)`` int32 and the open list (grown
+            here when full, so the arrays to keep are the ones returned).
+        meta: int64 ``(META_FIELDS,)``, zero for a fresh search; the search's counters and
+            state between calls.
+        budget: expansions in this call; max_nodes: generated-node budget of the search.
 
     Returns:
-        ``(status, path, generated, expanded, conflicts)``: status ``SIPP_*``; the path (int32,
-        start .. goal, empty unless found); node counts; soft collisions along the path.
+        ``(status, pool, heap_keys, heap_nodes)``: status ``SIPP_FOUND`` (the goal node in
+        ``meta[_M_RESULT]``), ``SIPP_NO_PATH``, ``SIPP_NODE_LIMIT`` or ``_PAUSED`` (call again
+        with the returned arrays to resume). The caller checks its deadline between calls.
     """
-    empty = np.zeros(0, dtype=np.int32)
-    holding = 0
-    e = head[goal]
-    while e >= 0:
-        if ent[e, E_KIND] == KIND_STAY and role[ent[e, E_AGENT]] == ROLE_HARD:
-            if ent[e, E_B] >= INF_TIME:  # a higher-priority agent ends on this goal
-                return SIPP_NO_PATH, empty, 0, 0, 0
-            holding = max(holding, ent[e, E_B])
-        e = ent[e, E_NEXT]
-
-    num_iv, num_compact = _load_cell(start, ent, head, role, cells, stamp, iv_lo, iv_hi, iv_best,
-                                     0, compact, 0, scratch)
-    if num_iv == 0 or iv_lo[0] > 0:
-        return SIPP_NO_PATH, empty, 0, 0, 0
-
-    cap = 1024
-    pool = np.empty((cap, 5), dtype=np.int32)
-    heap_keys = np.empty(cap, dtype=np.int64)
-    heap_nodes = np.empty(cap, dtype=np.int32)
-    pool[0, _CELL] = start
-    pool[0, _IV] = 0
-    pool[0, _T] = 0
-    pool[0, _CONF] = 0
-    pool[0, _PARENT] = -1
-    iv_best[0] = 0
-    generated = 1
-    expanded = 0
-    size = heap_push(heap_keys, heap_nodes, 0, _key(max(h[start], holding), 0, h[start]), 0)
-    check_clock = deadline < math.inf
+    if meta[_M_STARTED] == 0:
+        meta[_M_STARTED] = 1
+        holding = 0
+        e = head[goal]
+        while e >= 0:
+            if ent[e, E_KIND] == KIND_STAY and role[ent[e, E_AGENT]] == ROLE_HARD:
+                if ent[e, E_B] >= INF_TIME:  # a higher-priority agent ends on this goal
+                    return SIPP_NO_PATH, pool, heap_keys, heap_nodes
+                holding = max(holding, ent[e, E_B])
+            e = ent[e, E_NEXT]
+        num_iv, num_compact = _load_cell(start, ent, head, role, cells, stamp, iv_lo, iv_hi,
+                                         iv_best, 0, compact, 0, scratch)
+        if num_iv == 0 or iv_lo[0] > 0:
+            return SIPP_NO_PATH, pool, heap_keys, heap_nodes
+        pool[0, _CELL] = start
+        pool[0, _IV] = 0
+        pool[0, _T] = 0
+        pool[0, _CONF] = 0
+        pool[0, _PARENT] = -1
+        iv_best[0] = 0
+        meta[_M_SIZE] = heap_push(heap_keys, heap_nodes, 0,
+                                  _key(max(h[start], holding), 0, h[start]), 0)
+        meta[_M_GENERATED] = 1
+        meta[_M_NUM_IV] = num_iv
+        meta[_M_NUM_COMPACT] = num_compact
+        meta[_M_HOLDING] = holding
+    size = meta[_M_SIZE]
+    generated = meta[_M_GENERATED]
+    expanded = meta[_M_EXPANDED]
+    num_iv = meta[_M_NUM_IV]
+    num_compact = meta[_M_NUM_COMPACT]
+    holding = meta[_M_HOLDING]
+    cap = pool.shape[0]
+    steps = 0
 
     while size > 0:
+        if steps >= budget:
+            meta[_M_SIZE] = size
+            meta[_M_GENERATED] = generated
+            meta[_M_EXPANDED] = expanded
+            meta[_M_NUM_IV] = num_iv
+            meta[_M_NUM_COMPACT] = num_compact
+            return _PAUSED, pool, heap_keys, heap_nodes
         node, size = heap_pop(heap_keys, heap_nodes, size)
         iv = pool[node, _IV]
         if iv_best[iv] != node:
             continue  # superseded by an earlier arrival in the same safe interval
         expanded += 1
-        # the first look also pays the one-off start-up of the objmode clock (~0.05-0.25 s
-        # in a fresh process), so that a warm-up on any instance absorbs it
-        if check_clock and (expanded & _CHECK_EVERY) == 1 and _now() > deadline:
-            return SIPP_TIMEOUT, empty, generated, expanded, 0
+        steps += 1
         x = pool[node, _CELL]
         t = pool[node, _T]
         conf = pool[node, _CONF]
         if x == goal and t >= holding:
-            return SIPP_FOUND, _reconstruct(pool, node), generated, expanded, conf
+            meta[_M_GENERATED] = generated
+            meta[_M_EXPANDED] = expanded
+            meta[_M_RESULT] = node
+            return SIPP_FOUND, pool, heap_keys, heap_nodes
         x_end = iv_hi[iv]  # the agent may stay in x up to step x_end - 1
         for action in range(1, neighbors.shape[1]):
             y = neighbors[x, action]
@@ -312,7 +332,9 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                                   or (pool[best, _T] == arrive and pool[best, _CONF] <= new_conf)):
                     continue
                 if generated >= max_nodes:
-                    return SIPP_NODE_LIMIT, empty, generated, expanded, 0
+                    meta[_M_GENERATED] = generated
+                    meta[_M_EXPANDED] = expanded
+                    return SIPP_NODE_LIMIT, pool, heap_keys, heap_nodes
                 if generated == cap:
                     cap *= 2
                     grown = np.empty((cap, 5), dtype=np.int32)
@@ -334,7 +356,9 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                 iv_best[j] = new
                 f = max(arrive + h[y], holding)
                 size = heap_push(heap_keys, heap_nodes, size, _key(f, new_conf, h[y]), new)
-    return SIPP_NO_PATH, empty, generated, expanded, 0
+    meta[_M_GENERATED] = generated
+    meta[_M_EXPANDED] = expanded
+    return SIPP_NO_PATH, pool, heap_keys, heap_nodes
 
 
 @dataclass(frozen=True)
@@ -368,10 +392,16 @@ class SippWorkspace:
     for the table being searched.
     """
 
-    __slots__ = ("stamp", "cells", "iv_lo", "iv_hi", "iv_best", "compact", "scratch")
+    __slots__ = ("stamp", "cells", "iv_lo", "iv_hi", "iv_best", "compact", "scratch", "pool",
+                 "heap_keys", "heap_nodes", "meta")
 
     def __init__(self, num_cells: int) -> None:
         self.stamp = 0
+        # the node pool and open list of a search (grown by the kernel, kept between calls)
+        self.pool = np.empty((1024, 5), dtype=np.int32)
+        self.heap_keys = np.empty(1024, dtype=np.int64)
+        self.heap_nodes = np.empty(1024, dtype=np.int32)
+        self.meta = np.zeros(META_FIELDS, dtype=np.int64)
         self.cells = np.zeros((num_cells, CELL_FIELDS), dtype=np.int32)
         self.iv_lo = self.iv_hi = self.iv_best = np.zeros(0, dtype=np.int32)
         self.compact = np.zeros((0, 2), dtype=np.int32)
@@ -420,25 +450,47 @@ class SIPP:
         self.workspace = SippWorkspace(instance.grid.num_cells)
 
     def plan(self, agent: int, table: PathTable, role: np.ndarray, *,
-             deadline: float = math.inf, max_nodes: int | None = None) -> SippResult:
+             deadline: Deadline | float | None = None,
+             max_nodes: int | None = None) -> SippResult:
         """Plan ``agent`` against the paths in ``table``; ``role[k]`` (int8) says how agent
-        ``k``'s path counts: 0 ignored, 1 hard (avoid), 2 soft (avoid if free)."""
+        ``k``'s path counts: 0 ignored, 1 hard (avoid), 2 soft (avoid if free).
+
+        ``deadline``: a :class:`~mapf_env.planners.base.Deadline` (its cancel scope included),
+        or an absolute ``time.perf_counter()`` value, or None. It is looked at before the search
+        and after every :data:`CHUNK` expansions (the kernel pauses and resumes, as A*'s does).
+        """
         if role.dtype != np.int8 or role.shape != (table.num_agents,):
             raise PlannerError(f"expected an int8 role per table agent, shape ({table.num_agents},),"
                                f" found {role.dtype} {role.shape}")
+        if isinstance(deadline, (int, float)):
+            deadline = None if deadline == math.inf else Deadline.until(float(deadline))
         ws = self.workspace
         stamp = ws.prepare(table)
-        status, path, generated, expanded, conflicts = sipp_search(
-            self.neighbors, self.heuristics[agent], np.int64(self.instance.starts[agent]),
-            np.int64(self.instance.goals[agent]), table.ent, table.head, role, ws.cells,
-            np.int32(stamp), ws.iv_lo, ws.iv_hi, ws.iv_best, ws.compact, ws.scratch,
-            float(deadline),
-            np.int64(self.max_nodes if max_nodes is None else max_nodes))
-        return SippResult(_STATUS_NAMES[status], path if status == SIPP_FOUND else None,
-                          int(generated), int(expanded), int(conflicts))
+        meta = ws.meta
+        meta[:] = 0
+        limit = np.int64(self.max_nodes if max_nodes is None else max_nodes)
+        status = _PAUSED
+        while status == _PAUSED:
+            if deadline is not None and deadline.expired():
+                status = SIPP_TIMEOUT
+                break
+            status, ws.pool, ws.heap_keys, ws.heap_nodes = sipp_search(
+                self.neighbors, self.heuristics[agent], np.int64(self.instance.starts[agent]),
+                np.int64(self.instance.goals[agent]), table.ent, table.head, role, ws.cells,
+                np.int32(stamp), ws.iv_lo, ws.iv_hi, ws.iv_best, ws.compact, ws.scratch,
+                ws.pool, ws.heap_keys, ws.heap_nodes, meta, np.int64(CHUNK), limit)
+        path = None
+        conflicts = 0
+        if status == SIPP_FOUND:
+            node = int(meta[_M_RESULT])
+            path = _reconstruct(ws.pool, node)
+            conflicts = int(ws.pool[node, _CONF])
+        return SippResult(_STATUS_NAMES[status], path, int(meta[_M_GENERATED]),
+                          int(meta[_M_EXPANDED]), conflicts)
 
     def plan_against(self, agent: int, hard: Sequence[np.ndarray] = (),
-                     soft: Sequence[np.ndarray] = (), *, deadline: float = math.inf,
+                     soft: Sequence[np.ndarray] = (), *,
+                     deadline: Deadline | float | None = None,
                      max_nodes: int | None = None) -> SippResult:
         """Plan ``agent`` avoiding the ``hard`` paths, preferring to avoid the ``soft`` ones.
 
