@@ -18,7 +18,7 @@ expert (``ExpertPolicy(RHCR(), replan="periodic")``).
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -92,7 +92,9 @@ class RHCRPolicy(ExpertPolicy):
         ends = plan.offsets + plan.lengths
         flat = plan.flat
         paths = [flat[a:b] for a, b in zip(first.tolist(), ends.tolist(), strict=True)]
-        window = max(1, int(self.planner.window) - self._since)
+        horizon = cast(RHCR, self.planner).window
+        assert horizon is not None   # an RHCR planner always has a window
+        window = max(1, int(horizon) - self._since)
         grid = instance.grid
         table = PathTable(grid.num_cells, n, capacity=2 * sum(len(p) for p in paths) + 16,
                           window=window)
