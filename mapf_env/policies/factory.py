@@ -4,6 +4,9 @@
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
   options after colons: ``"cbs:heuristic=wdg:symmetry=true"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
+* ``"learned"`` -> the bundled learned model run through the collision shield
+  (:func:`mapf_env.policies.learned.make_learned`; options ``shield=none``, ``swap``,
+  ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``);
 * ``"random"`` -> :class:`RandomPolicy`;
 * a path to a saved model (``*.zip``) -> ``mapf_env.rl.SB3Policy.load(path)`` (needs the ``rl``
   extra and the RL module of this package).
@@ -22,7 +25,7 @@ from mapf_env.policies.random import RandomPolicy
 
 def policy_choices() -> list[str]:
     """Spec words accepted by :func:`make_policy` (besides model paths)."""
-    return [*available_planners(), "random"]
+    return [*available_planners(), "learned", "random"]
 
 
 def load_model_policy(path: str | Path) -> Any:
@@ -78,6 +81,10 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
     """The policy named by ``spec`` (module docstring)."""
     name, options = parse_planner_spec(spec) if not str(spec).lower().endswith(".zip") \
         else (str(spec), {})
+    if name == "learned":
+        from mapf_env.policies.learned import make_learned
+
+        return make_learned(options, seed=seed)
     if name in available_planners():
         label = None
         if options:

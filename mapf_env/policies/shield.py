@@ -1,0 +1,196 @@
+"""The collision shield: PIBT with a policy's own action preferences (CS-PIBT).
+
+Veerapaneni et al. (ICAPS 2024, "Improving Learnt Local MAPF Policies with Heuristic Search")
+run a learned one-step policy through PIBT: each agent's actions are tried in the order of the
+policy's scores instead of by distance to the goal, and PIBT's priorities and priority
+inheritance decide who yields. :class:`ShieldedPolicy` does exactly that with the PIBT step
+kernel of :mod:`mapf_env.planners.pibt`:
+
+* **Scores.** The wrapped policy implements :class:`ScoringPolicy`: ``action_scores(env,
+  observations) -> (B, 5)`` for the agents in ``observations`` (in that order), higher =
+  preferred, ``-inf`` = forbidden (moves into walls are forbidden whatever the scores say).
+  Optionally ``heuristic_weight = w > 0`` ranks by ``log_softmax(scores) - w * d(cell)`` (``d``
+  the distance of each move's cell to the agent's goal): with ``w`` large the distance ranks and
+  the model breaks ties, with ``w`` small the model ranks and the distance breaks near-ties.
+  ``fallback_after = k``: an agent off its goal that has not moved for ``k`` steps ranks by
+  distance until it moves (the model only breaks ties among equally close cells), which turns
+  a livelock of the model's preferences back into PIBT's.
+* **Priorities** (as PIBT, kept per agent for the episode): initially ``d(start) / cells``; +1
+  every step an agent is off its goal, back to the fractional part on its goal. The agent that
+  has waited longest away from its goal decides first; when its chosen cell holds an agent
+  that has not decided yet, that agent inherits the priority and moves away first, or the
+  first one backtracks to its next preference.
+* **Swap** (``swap=True``, default): lacam3's swap operation for head-on meetings in one-cell
+  corridors (the kernel's docstring); it reads the agents' distances to their goals, which the
+  shield keeps one BFS row per agent (refilled when a goal changes).
+
+The result has no vertex and no swap conflict, so the env executes every proposed move exactly
+(no move cancelled, no collision counted; tested against the env's step rule). With greedy
+preferences the shield is the PIBT policy (:class:`GreedyScores`; tested step by step).
+``last_info`` stays None; ``last_timing`` holds the seconds of the last scoring and shield call.
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any, Protocol, runtime_checkable
+
+import numpy as np
+
+from mapf_env.planners.pibt import (
+    PIBTScratch,
+    greedy_preferences,
+    init_priorities,
+    moves_to_actions,
+    pibt_step,
+    update_priorities,
+)
+from mapf_env.policies.base import instance_agents, needs_observations, reset_policy
+
+
+@runtime_checkable
+class ScoringPolicy(Protocol):
+    """A policy that scores the five actions of each agent (module docstring)."""
+
+    name: str
+
+    def reset(self, env: Any, seed: int | None = None) -> None: ...
+
+    def action_scores(self, env: Any, observations: dict[str, Any]) -> np.ndarray: ...
+
+
+class GreedyScores:
+    """Distance-greedy scores ``-(d(cell) + u)``, ``u`` seeded uniform noise in [0, 1): PIBT's
+    own preferences as a :class:`ScoringPolicy` (the shield around it is plain PIBT)."""
+
+    needs_observations = False
+
+    def __init__(self, seed: int | None = None, name: str = "greedy") -> None:
+        self.seed = seed
+        self.name = name
+        self._rng = np.random.default_rng(seed)
+
+    def reset(self, env: Any, seed: int | None = None) -> None:
+        self._rng = np.random.default_rng(self.seed if self.seed is not None else seed)
+
+    def action_scores(self, env: Any, observations: dict[str, Any]) -> np.ndarray:
+        base = env.unwrapped
+        grid = base.grid
+        rows = np.fromiter((base.agent_index(a) for a in observations), dtype=np.int64,
+                           count=len(observations))
+        cells = base.positions[rows]
+        dist = grid.distance_matrix(base.goals[rows])
+        return greedy_preferences(grid.neighbors, cells, dist, rng=self._rng)
+
+
+class ShieldedPolicy:
+    """Run a :class:`ScoringPolicy` through the PIBT kernel (module docstring).
+
+    Args:
+        scorer: the policy whose scores rank each agent's actions.
+        swap: lacam3's swap operation (default True).
+        heuristic_weight: weight of the distance term added to the scores (default 0).
+        fallback_after: with ``k > 0``, an agent off its goal that has not changed cell for
+            ``k`` steps ranks by distance (PIBT's own preferences, the scores only break ties)
+            until it moves again (default 0: never).
+        name: label in records; default ``"<scorer name>+shield"``.
+    """
+
+    def __init__(self, scorer: Any, *, swap: bool = True, heuristic_weight: float = 0.0,
+                 fallback_after: int = 0, name: str | None = None) -> None:
+        self.scorer = scorer
+        self.swap = bool(swap)
+        self.heuristic_weight = float(heuristic_weight)
+        self.fallback_after = int(fallback_after)
+        base_name = str(getattr(scorer, "name", "policy"))
+        self.name = name or f"{base_name.split(':')[0]}+shield" + ("" if swap else ":swap=false")
+        self.needs_observations = needs_observations(scorer)
+        self.last_info = None
+        self.last_timing: dict[str, float] = {}
+        self._grid: Any = None
+        self._index: dict[str, int] = {}
+        self._scratch: PIBTScratch | None = None
+
+    @property
+    def obs_radius(self) -> int:
+        return int(getattr(self.scorer, "obs_radius", 5))
+
+    def reset(self, env: Any, seed: int | None = None) -> None:
+        reset_policy(self.scorer, env, seed)
+        self._grid = None
+
+    def _setup(self, env: Any, grid: Any) -> None:
+        agents = list(env.unwrapped.possible_agents)
+        self._index = {a: i for i, a in enumerate(agents)}
+        self._grid = grid
+        n = len(agents)
+        self._goals = np.full(n, -1, dtype=np.int32)
+        self._dist = np.empty((n, grid.num_cells), dtype=np.int32)
+        self._priorities = np.zeros(n, dtype=np.float64)
+        self._fresh = np.ones(n, dtype=bool)
+        self._last = np.full(n, -1, dtype=np.int64)
+        self._stalled = np.zeros(n, dtype=np.int64)
+
+    def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
+        for k in np.flatnonzero(self._goals[rows] != goals).tolist():
+            r = int(rows[k])
+            self._dist[r] = self._grid.distances(int(goals[k]))
+            self._goals[r] = goals[k]
+            if self._fresh[r]:
+                self._priorities[r] = init_priorities(
+                    np.array([self._dist[r, cells[k]]]), self._grid.num_cells)[0]
+                self._fresh[r] = False
+
+    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+        """One action per agent in ``observations``; agents not on the map wait."""
+        t0 = time.perf_counter()
+        instance = env.unwrapped.instance()
+        if self._grid is None or instance.grid is not self._grid:
+            self._setup(env, instance.grid)
+        agents = instance_agents(env, instance)
+        if not agents:
+            return {a: 0 for a in observations}
+        rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
+        cells = instance.starts
+        self._refresh(rows, instance.goals, cells)
+        scores = np.array(self.scorer.action_scores(
+            env, {a: observations.get(a) for a in agents}), dtype=np.float64)
+        t1 = time.perf_counter()
+        neighbors = instance.grid.neighbors
+        scores[neighbors[cells] < 0] = -np.inf
+        if self.heuristic_weight > 0:
+            # log-probabilities, so that the weight means the same for every model
+            top = scores.max(axis=1, keepdims=True)
+            scores = scores - top - np.log(np.exp(scores - top).sum(axis=1, keepdims=True))
+            scores = scores + self.heuristic_weight * greedy_preferences(
+                neighbors, cells, self._dist, rows)
+        if self.fallback_after > 0:
+            moved = self._last[rows] != cells
+            stalled = np.where(moved | (cells == instance.goals), 0, self._stalled[rows] + 1)
+            self._stalled[rows] = stalled
+            self._last[rows] = cells
+            stuck = stalled >= self.fallback_after
+            if stuck.any():
+                greedy = greedy_preferences(neighbors, cells[stuck], self._dist, rows[stuck])
+                own = scores[stuck]
+                finite = np.isfinite(own)
+                span = np.where(finite, own, 0.0)
+                span = span.max(axis=1, keepdims=True) - np.where(finite, own, np.inf).min(
+                    axis=1, keepdims=True)
+                # the scores only order moves of equal distance: scaled into (0, 0.5)
+                scores[stuck] = greedy + 0.5 * np.where(
+                    finite, (own - own.max(axis=1, keepdims=True)) / (span + 1e-9) + 1.0, 0.0)
+        priorities = self._priorities[rows]
+        update_priorities(priorities, cells == instance.goals)
+        self._priorities[rows] = priorities
+        if self._scratch is None or not self._scratch.fits(neighbors.shape[0], len(agents)):
+            self._scratch = PIBTScratch(neighbors.shape[0], len(agents))
+        nxt, _ = pibt_step(neighbors, cells, scores, priorities, swap=self.swap,
+                           goal_dist=self._dist, dist_row=rows, scratch=self._scratch)
+        values = moves_to_actions(neighbors, cells, nxt).tolist()
+        t2 = time.perf_counter()
+        self.last_timing = {"scores_s": t1 - t0, "shield_s": t2 - t1}
+        if list(observations) == agents:
+            return dict(zip(agents, values, strict=True))
+        row = {agent: i for i, agent in enumerate(agents)}
+        return {agent: values[row[agent]] if agent in row else 0 for agent in observations}

@@ -1,0 +1,108 @@
+"""The collision shield: every joint move it proposes is executed exactly by the env's step rule,
+and with greedy preferences it is the PIBT policy step for step."""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from mapf_env.core.grid import GridMap
+from mapf_env.core.instance import Instance
+from mapf_env.envs import parallel_env
+from mapf_env.policies.pibt import PIBTPolicy
+from mapf_env.policies.shield import GreedyScores, ScoringPolicy, ShieldedPolicy
+
+
+class FixedScores:
+    """Scores drawn per step from a seeded generator (any ranking, ties included)."""
+
+    name = "fixed"
+    needs_observations = False
+
+    def __init__(self, seed: int, ties: bool) -> None:
+        self.rng = np.random.default_rng(seed)
+        self.ties = ties
+
+    def reset(self, env, seed=None) -> None:
+        pass
+
+    def action_scores(self, env, observations) -> np.ndarray:
+        scores = self.rng.normal(size=(len(observations), 5))
+        if self.ties:
+            scores = np.round(scores)
+        return scores
+
+
+def _random_instance(seed: int, size: int, agents: int, walls: float) -> Instance:
+    rng = np.random.default_rng(seed)
+    passable = rng.random((size, size)) >= walls
+    grid = GridMap.from_passable(passable)
+    free = np.flatnonzero(passable.reshape(-1))
+    n = min(agents, len(free))
+    starts = rng.choice(free, n, replace=False)
+    goals = rng.choice(free, n, replace=False)
+    # unreachable goals are allowed by the shield (the agent just cannot get closer), but the
+    # env's instance check rejects them: keep goals in each start's component
+    comp = grid.components()
+    for i in range(n):
+        same = free[comp[free] == comp[starts[i]]]
+        choices = np.setdiff1d(same, goals[:i])
+        goals[i] = rng.choice(choices) if len(choices) else starts[i]
+    _, first = np.unique(goals, return_index=True)
+    keep = np.sort(first)
+    return Instance(grid, starts[keep], goals[keep])
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 10_000), size=st.integers(3, 7), agents=st.integers(1, 20),
+       walls=st.sampled_from([0.0, 0.15, 0.3]), swap=st.booleans(), ties=st.booleans(),
+       weight=st.sampled_from([0.0, 1.0]), fallback=st.sampled_from([0, 2]))
+def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties, weight,
+                                           fallback):
+    inst = _random_instance(seed, size, agents, walls)
+    env = parallel_env(inst.grid, None, num_agents=inst.num_agents, max_cycles=12,
+                       observations=False)
+    env.reset(seed=0, options={"instance": inst})
+    policy = ShieldedPolicy(FixedScores(seed, ties), swap=swap, heuristic_weight=weight,
+                            fallback_after=fallback)
+    policy.reset(env, seed=0)
+    base = env.unwrapped
+    neighbors = inst.grid.neighbors
+    while env.agents:
+        before = base.positions
+        actions = policy.act(env, {a: None for a in env.agents})
+        proposed = np.array([neighbors[before[i], actions[a]]
+                             for i, a in enumerate(base.possible_agents)])
+        assert (proposed >= 0).all(), "a move into a wall"
+        _, _, _, _, infos = env.step(actions)
+        assert not any(infos[a]["collisions"] for a in infos), "the env cancelled a move"
+        assert not any(infos[a]["invalid_action"] for a in infos)
+        np.testing.assert_array_equal(base.positions, proposed)
+
+
+def test_greedy_shield_equals_pibt_policy(data_dir):
+    """ShieldedPolicy(GreedyScores) makes PIBTPolicy's move every step (same tie-break noise)."""
+    for swap in (True, False):
+        envs = [parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1",
+                             num_agents=80, max_cycles=60, observations=False)
+                for _ in range(2)]
+        shield = ShieldedPolicy(GreedyScores(), swap=swap)
+        pibt = PIBTPolicy(swap=swap)
+        for env, pol in zip(envs, (shield, pibt), strict=True):
+            env.reset(seed=3)
+            pol.reset(env, seed=3)
+        while envs[0].agents:
+            a = shield.act(envs[0], {x: None for x in envs[0].agents})
+            b = pibt.act(envs[1], {x: None for x in envs[1].agents})
+            assert a == b
+            envs[0].step(a)
+            envs[1].step(b)
+        np.testing.assert_array_equal(envs[0].unwrapped.positions, envs[1].unwrapped.positions)
+
+
+def test_scoring_protocol_and_names():
+    assert isinstance(GreedyScores(), ScoringPolicy)
+    assert ShieldedPolicy(GreedyScores()).name == "greedy+shield"
+    assert ShieldedPolicy(GreedyScores(), swap=False).name == "greedy+shield:swap=false"
+    assert ShieldedPolicy(GreedyScores()).needs_observations is False
