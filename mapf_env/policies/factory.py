@@ -2,8 +2,11 @@
 
 * a planner name (``"pbs"``, ``"cbs"``, ``"pp"``, any name in
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
-  options after colons: ``"cbs:heuristic=wdg:symmetry=true"`` (values ``true``/``false``, ints,
+  options after colons: ``"cbs:heuristic=wdg:reasoning=target+corridor"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
+* ``"pibt"`` (options ``swap``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
+  env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
+  plan every step);
 * ``"learned"`` -> the bundled learned model run through the collision shield
   (:func:`mapf_env.policies.learned.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``);
@@ -59,7 +62,7 @@ def _value(text: str) -> Any:
 
 
 def parse_planner_spec(spec: str) -> tuple[str, dict[str, Any]]:
-    """``"cbs:heuristic=wdg:symmetry=true"`` -> ``("cbs", {"heuristic": "wdg", "symmetry": True})``.
+    """``"cbs:heuristic=wdg:bypass=false"`` -> ``("cbs", {"heuristic": "wdg", "bypass": False})``.
 
     Raises:
         MapfEnvError: an option without ``=``.
@@ -81,6 +84,15 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
     """The policy named by ``spec`` (module docstring)."""
     name, options = parse_planner_spec(spec) if not str(spec).lower().endswith(".zip") \
         else (str(spec), {})
+    if name == "pibt":
+        from mapf_env.policies.pibt import PIBTPolicy
+
+        unknown = sorted(set(options) | set(planner_options))
+        unknown = [k for k in unknown if k != "swap"]
+        if unknown:
+            raise MapfEnvError(f"expected options of policy 'pibt' among ['swap'], found {unknown}")
+        swap = bool({**planner_options, **options}.get("swap", True))
+        return PIBTPolicy(swap=swap, seed=seed, name=str(spec) if options else None)
     if name == "learned":
         from mapf_env.policies.learned import make_learned
 
