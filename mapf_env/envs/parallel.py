@@ -97,7 +97,7 @@ Arguments
 ---------
 ``parallel_env(map, scen=None, *, num_agents=None, buckets=None, max_cycles=256, obs_radius=5,
 on_goal="stay", render_mode=None, reward=None, action_mask_in_obs=False, sample_agents=False,
-scenario_kind="random", tile_size=8, observations=True)``
+scenario_kind="random", tile_size=8, observations=True, observation="window")``
 
 * ``map``: a :class:`~mapf_env.core.grid.GridMap`, a ``.map`` path, or a map name (a benchmark
   file in ``MAPF_ENV_DATA`` or a built-in generator name such as ``"warehouse-10-20-10-2-1"``).
@@ -117,6 +117,10 @@ scenario_kind="random", tile_size=8, observations=True)``
 * ``tile_size``: pixels per cell of ``rgb_array`` / ``human`` frames.
 * ``observations``: build observations (default); False returns ``None`` for each agent
   (see "Observations").
+* ``observation``: ``"window"`` (default, the 4-channel window above) or ``"dense"``: the
+  8-channel window of :mod:`mapf_env.envs.dense` (the 4 channels plus each neighbour's greedy
+  next cell, whether it is on its goal, how far it still has to go, and how long each agent
+  has not moved), values in ``[-1, 1]``; the learned policy's input.
 
 Version History
 ---------------
@@ -124,6 +128,7 @@ Version History
   action masks, ``on_goal`` stay/remove, rgb_array/ansi/human rendering).
 * v0 (same dynamics): ``observations=False`` / ``build_observations`` to skip observation
   building in planner-driven episodes.
+* v0 (same dynamics, default observation unchanged): ``observation="dense"``.
 """
 
 from __future__ import annotations
@@ -144,12 +149,15 @@ from mapf_env.core.scenario import Scenario
 from mapf_env.envs import kernels
 from mapf_env.envs import observations as obs_mod
 from mapf_env.envs.config import EnvConfig
+from mapf_env.envs.dense import DenseObserver
 from mapf_env.envs.rewards import RewardSpec
 from mapf_env.envs.world import MAPFWorld
 from mapf_env.errors import EnvConfigError, InvalidActionError
 from mapf_env.types import NUM_ACTIONS
 
 AgentID = str
+#: ``observation=`` choices: the default 4-channel window, or :mod:`mapf_env.envs.dense`.
+OBSERVATION_KINDS = ("window", "dense")
 
 
 class _InfoTables:
@@ -196,7 +204,10 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
                  reward: RewardSpec | Mapping[str, float] | None = None,
                  action_mask_in_obs: bool = False, sample_agents: bool = False,
                  scenario_kind: str = "random", tile_size: int = 8,
-                 observations: bool = True) -> None:
+                 observations: bool = True, observation: str = "window") -> None:
+        if observation not in OBSERVATION_KINDS:
+            raise EnvConfigError(f"expected observation in {list(OBSERVATION_KINDS)}, found "
+                                 f"{observation!r}")
         self.config = EnvConfig.build(
             map, scen, num_agents=num_agents, buckets=buckets, max_cycles=max_cycles,
             obs_radius=obs_radius, on_goal=on_goal, reward=reward,
@@ -210,7 +221,10 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._world = MAPFWorld(cfg, 1)
         self._max_cycles = cfg.max_cycles
         self._actions = np.zeros((1, cfg.num_agents), dtype=np.int64)
-        self._obs_shape = (cfg.num_agents, *obs_mod.window_shape(cfg.obs_radius))
+        self._dense = None if observation == "window" else DenseObserver(cfg.grid,
+                                                                         cfg.obs_radius)
+        self._obs_shape = (cfg.num_agents, *(obs_mod.window_shape(cfg.obs_radius)
+                                             if self._dense is None else self._dense.shape))
         self._info = _InfoTables(obs_mod.static_action_masks(cfg.grid))
         self._info_keys = np.zeros(cfg.num_agents, dtype=np.int64)
         self._all_false = dict.fromkeys(self.possible_agents, False)
@@ -238,6 +252,10 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             self._check_agent(agent)
             space = obs_mod.observation_space(self.config.obs_radius,
                                               self.config.action_mask_in_obs)
+            if self._dense is not None:
+                box = gymnasium.spaces.Box(-1.0, 1.0, self._dense.shape, dtype=np.float32)
+                space = box if not self.config.action_mask_in_obs else gymnasium.spaces.Dict(
+                    {"observation": box, "action_mask": obs_mod.action_mask_space()})
             self._obs_spaces[agent] = space
         return space
 
@@ -364,6 +382,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
             instance = self.config.draw_instance(self._np_random)
         self._world.load(0, instance)
         self._world.clear_outputs()
+        if self._dense is not None:
+            self._dense.reset()
         self._started = True
         self.agents = self.possible_agents[:]
         observations = self._observations(self._world.active, None)
@@ -463,7 +483,13 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         if not self._build_observations:
             return self._no_observations.copy() if idx is None else dict.fromkeys(names)
         out = np.empty(self._obs_shape, dtype=np.float32)
-        self._world.observe(out, rows)
+        if self._dense is None:
+            self._world.observe(out, rows)
+        else:
+            w = self._world
+            self._dense.observe(w.positions[0], w.goals[0], w.active[0],
+                                rows=np.arange(out.shape[0]), step=int(w.step_count[0]), out=out)
+            out[~w.active[0]] = 0.0
         windows = list(out) if idx is None else [out[i] for i in idx]
         if not self.config.action_mask_in_obs:
             return dict(zip(names, windows, strict=True))

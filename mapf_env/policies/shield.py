@@ -12,9 +12,10 @@ kernel of :mod:`mapf_env.planners.pibt`:
   Optionally ``heuristic_weight = w > 0`` ranks by ``log_softmax(scores) - w * d(cell)`` (``d``
   the distance of each move's cell to the agent's goal): with ``w`` large the distance ranks and
   the model breaks ties, with ``w`` small the model ranks and the distance breaks near-ties.
-  ``fallback_after = k``: an agent off its goal that has not moved for ``k`` steps ranks by
-  distance until it moves (the model only breaks ties among equally close cells), which turns
-  a livelock of the model's preferences back into PIBT's.
+  ``fallback_after = k``: an agent off its goal whose distance to the goal has not reached a new
+  minimum for ``k`` steps ranks by distance until it does (the model only breaks ties among
+  equally close cells). Waiting and oscillating both count as no progress, so a deadlock or
+  livelock of the model's preferences turns back into PIBT's own dynamics.
 * **Priorities** (as PIBT, kept per agent for the episode): initially ``d(start) / cells``; +1
   every step an agent is off its goal, back to the fractional part on its goal. The agent that
   has waited longest away from its goal decides first; when its chosen cell holds an agent
@@ -90,9 +91,9 @@ class ShieldedPolicy:
         scorer: the policy whose scores rank each agent's actions.
         swap: lacam3's swap operation (default True).
         heuristic_weight: weight of the distance term added to the scores (default 0).
-        fallback_after: with ``k > 0``, an agent off its goal that has not changed cell for
-            ``k`` steps ranks by distance (PIBT's own preferences, the scores only break ties)
-            until it moves again (default 0: never).
+        fallback_after: with ``k > 0``, an agent off its goal that has not come closer to it
+            than ever before for ``k`` steps ranks by distance (PIBT's own preferences, the
+            scores only break ties) until it does (default 0: never).
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
@@ -128,12 +129,15 @@ class ShieldedPolicy:
         self._dist = np.empty((n, grid.num_cells), dtype=np.int32)
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
-        self._last = np.full(n, -1, dtype=np.int64)
+        self._best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
         self._stalled = np.zeros(n, dtype=np.int64)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
         for k in np.flatnonzero(self._goals[rows] != goals).tolist():
             r = int(rows[k])
+            if self.fallback_after > 0:  # a new goal: progress is counted afresh
+                self._best[r] = np.iinfo(np.int64).max
+                self._stalled[r] = 0
             self._dist[r] = self._grid.distances(int(goals[k]))
             self._goals[r] = goals[k]
             if self._fresh[r]:
@@ -165,10 +169,11 @@ class ShieldedPolicy:
             scores = scores + self.heuristic_weight * greedy_preferences(
                 neighbors, cells, self._dist, rows)
         if self.fallback_after > 0:
-            moved = self._last[rows] != cells
-            stalled = np.where(moved | (cells == instance.goals), 0, self._stalled[rows] + 1)
+            d = self._dist[rows, cells].astype(np.int64)
+            better = d < self._best[rows]
+            self._best[rows] = np.minimum(d, self._best[rows])
+            stalled = np.where(better | (d == 0), 0, self._stalled[rows] + 1)
             self._stalled[rows] = stalled
-            self._last[rows] = cells
             stuck = stalled >= self.fallback_after
             if stuck.any():
                 greedy = greedy_preferences(neighbors, cells[stuck], self._dist, rows[stuck])

@@ -48,11 +48,22 @@ from mapf_env.policies.learned import LearnedPolicy, MLPScorer
 TRAINING_MAPS: tuple[tuple[str, tuple[int, ...]], ...] = (
     ("warehouse:5-10-10-2-1", (80, 140, 200)),
     ("warehouse:6-8-6-2-1", (60, 120)),
-    ("warehouse:10-20-10-2-1", (100, 200, 300)),
+    ("warehouse:10-20-10-2-1", (100, 200, 300, 450)),
     ("warehouse-10-20-10-2-2", (150, 300)),
     ("room-32-32-4", (60,)),
     ("random-32-32-10", (100,)),
 )
+#: Cells where PBS finds no plan within its limit (measured: 0 samples at 200 agents on
+#: 5-10-10-2-1 and 300 on 10-20-10-2-1): anytime LaCAM labels them instead.
+LACAM_CELLS: tuple[tuple[str, int], ...] = (
+    ("warehouse:5-10-10-2-1", 200), ("warehouse:10-20-10-2-1", 300),
+    ("warehouse:10-20-10-2-1", 450),
+)
+
+
+def expert_for(map_spec: str, num_agents: int) -> str:
+    """``"lacam"`` for :data:`LACAM_CELLS`, else ``"pbs"``."""
+    return "lacam" if (map_spec, num_agents) in LACAM_CELLS else "pbs"
 
 
 def _scales(channels: tuple[str, ...], radius: int) -> np.ndarray:
@@ -133,9 +144,10 @@ def record(map_spec: str, num_agents: int, episodes: int, *, seed: int, radius: 
            channels: tuple[str, ...] = DENSE_CHANNELS, learner: Any = None,
            label_every: int = 4, time_limit: float = 5.0, max_cycles: int = 512,
            keep_idle: float = 0.1, sample_rate: float = 1.0, max_samples: int | None = None,
-           deadline: float | None = None) -> DenseDataset:
+           deadline: float | None = None, expert: str = "pbs") -> DenseDataset:
     """Samples from ``episodes`` episodes of ``num_agents`` agents on ``map_spec``.
 
+    ``expert``: ``"pbs"``, or ``"lacam"`` (anytime: the best plan found within ``time_limit``).
     Without ``learner``: PBS drives (``replan="on_deviation"``) and labels every step. With a
     ``learner`` (any policy, e.g. the shielded learned one): the learner drives and PBS labels
     every ``label_every``-th step from the learner's state (DAgger). Episode ``k`` is the
@@ -156,7 +168,8 @@ def record(map_spec: str, num_agents: int, episodes: int, *, seed: int, radius: 
     scale = _scales(tuple(channels), radius)
     nxt_slot = channels.index("neighbour_next") if "neighbour_next" in channels else -1
     rng = np.random.default_rng(seed)
-    planner = make_planner("pbs")
+    options = {"anytime": True} if expert == "lacam" else {}
+    planner = make_planner(expert, **options)
     chunks: dict[str, list[np.ndarray]] = {"w": [], "a": [], "m": []}
     stats = {"episodes": 0, "solved": 0, "labelled_steps": 0, "failed_labels": 0}
     neighbors = grid.neighbors
@@ -165,7 +178,7 @@ def record(map_spec: str, num_agents: int, episodes: int, *, seed: int, radius: 
         obs, _ = env.reset(seed=int(seed) + k)
         observer.reset()
         driver = learner if learner is not None else ExpertPolicy(
-            "pbs", replan="on_deviation", time_limit=time_limit)
+            expert, replan="on_deviation", time_limit=time_limit, **options)
         reset_policy(driver, env, seed=int(seed) + k)
         base = env.unwrapped
         t = 0
@@ -216,7 +229,7 @@ def record(map_spec: str, num_agents: int, episodes: int, *, seed: int, radius: 
                             {"map": map_spec, "agents": num_agents, **stats})
     return DenseDataset(np.concatenate(chunks["w"]), np.concatenate(chunks["a"]),
                         np.concatenate(chunks["m"]), scale,
-                        {"map": map_spec, "agents": num_agents, "seed": seed,
+                        {"map": map_spec, "agents": num_agents, "seed": seed, "expert": expert,
                          "learner": None if learner is None else str(learner.name), **stats})
 
 
@@ -305,11 +318,12 @@ def shielded(scorer: MLPScorer, **options: Any) -> Any:
 
 
 def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: float = 0.35,
-                 fit_fraction: float = 0.25, dagger_rounds: int = 2, radius: int = 4,
+                 fit_fraction: float = 0.2, dagger_rounds: int = 3, radius: int = 4,
                  channels: tuple[str, ...] = DENSE_CHANNELS, hidden: tuple[int, ...] = (128, 128),
                  maps: tuple[tuple[str, tuple[int, ...]], ...] = TRAINING_MAPS,
-                 episodes_per_cell: int = 12, samples_per_cell: int = 80_000,
-                 sample_rate: float = 0.35, heuristic_weight: float = 3.0, seed: int = 0,
+                 episodes_per_cell: int = 12, samples_per_cell: int = 60_000,
+                 sample_rate: float = 0.35, heuristic_weight: float = 3.0,
+                 fallback_after: int = 8, seed: int = 0,
                  device: str = "auto", dataset: str | Path | None = None,
                  record_only: bool = False, command: str = "", log: Any = print
                  ) -> tuple[MLPScorer | None, dict[str, Any]]:
@@ -319,7 +333,8 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
     training cell, a map and an agent count, gets ``episodes_per_cell`` episodes or
     ``samples_per_cell`` samples, whichever comes first), ``fit_fraction`` for the first fit,
     the rest shared by the DAgger rounds (half labelling, half refitting). DAgger's driver is the
-    shielded learned policy with ``heuristic_weight`` (the shipped setting).
+    shielded learned policy with ``heuristic_weight`` and ``fallback_after`` (the shipped
+    setting).
     ``dataset``: the demonstrations are loaded from there when the file exists, else recorded
     and saved there (``record_only`` stops after that).
     """
@@ -339,7 +354,7 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
             cell_deadline = min(deadline, time.perf_counter() + per_cell)
             part = record(m, n, episodes_per_cell, seed=seed + 1000 * c, radius=radius,
                           channels=channels, deadline=cell_deadline, sample_rate=sample_rate,
-                          max_samples=samples_per_cell)
+                          max_samples=samples_per_cell, expert=expert_for(m, n))
             log(f"demos {m} N={n}: {len(part)} samples, {part.meta}")
             parts.append(part)
         if dataset is not None:
@@ -365,8 +380,9 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
                 break
             cell_deadline = min(label_deadline, time.perf_counter() + round_budget / 2 / len(cells))
             part = record(m, n, 1, seed=seed + 100_000 * (r + 1) + c, radius=radius,
-                          channels=channels, label_every=8,
-                          learner=shielded(scorer, heuristic_weight=heuristic_weight),
+                          channels=channels, label_every=8, expert=expert_for(m, n),
+                          learner=shielded(scorer, heuristic_weight=heuristic_weight,
+                                           fallback_after=fallback_after),
                           deadline=cell_deadline)
             log(f"dagger {r} {m} N={n}: {len(part)} samples, {part.meta}")
             new.append(part)
@@ -392,7 +408,8 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
                  "parts": [p.meta for p in parts]},
         "fit": history,
         "dagger": dagger,
-        "shield": {"kind": "pibt", "swap": True, "heuristic_weight": heuristic_weight},
+        "shield": {"kind": "pibt", "swap": True, "heuristic_weight": heuristic_weight,
+                   "fallback_after": fallback_after},
         "results": {},
     }
     scorer.save(out, card)
@@ -406,12 +423,14 @@ def main(argv: list[str] | None = None) -> int:
                                             "DAgger under the shield -> a learned-dense model")
     p.add_argument("--out", required=True, help="model path (.npz; the card goes beside it)")
     p.add_argument("--budget", type=float, default=2400.0, help="seconds in all (default 2400)")
-    p.add_argument("--dagger-rounds", type=int, default=2)
+    p.add_argument("--dagger-rounds", type=int, default=3)
     p.add_argument("--episodes-per-cell", type=int, default=12)
-    p.add_argument("--samples-per-cell", type=int, default=80_000)
+    p.add_argument("--samples-per-cell", type=int, default=60_000)
     p.add_argument("--sample-rate", type=float, default=0.35)
     p.add_argument("--heuristic-weight", type=float, default=3.0,
                    help="the shield's distance weight (DAgger's driver and the card)")
+    p.add_argument("--fallback-after", type=int, default=8,
+                   help="the shield's no-progress fallback (DAgger's driver and the card)")
     p.add_argument("--record-only", action="store_true",
                    help="record the demonstrations into --dataset and stop")
     p.add_argument("--radius", type=int, default=4)
@@ -431,7 +450,8 @@ def main(argv: list[str] | None = None) -> int:
                  hidden=tuple(int(h) for h in args.hidden.split(",")),
                  episodes_per_cell=args.episodes_per_cell,
                  samples_per_cell=args.samples_per_cell, sample_rate=args.sample_rate,
-                 heuristic_weight=args.heuristic_weight, seed=args.seed, device=args.device,
+                 heuristic_weight=args.heuristic_weight, fallback_after=args.fallback_after,
+                 seed=args.seed, device=args.device,
                  dataset=args.dataset, record_only=args.record_only, command=command,
                  log=lambda s: print(time.strftime("%H:%M:%S"), s, flush=True))
     return 0
