@@ -37,7 +37,9 @@ import numpy as np
 
 import mapf_env
 from mapf_env.core.instance import Instance
+from mapf_env.errors import ScenarioError
 from mapf_env.evaluation import run_episode
+from mapf_env.evaluation.runner import selection_kwargs
 from mapf_env.maps import load_map
 from mapf_env.policies import make_policy
 
@@ -66,8 +68,10 @@ def warehouse_cells(args):
     for n in args.agents:
         for f in args.files:
             scen = f"warehouse-10-20-10-2-1-even-{f}"
-            yield n, scen, (lambda n=n, scen=scen: mapf_env.parallel_env(
-                "warehouse-10-20-10-2-1", scen, num_agents=n, max_cycles=512)), None
+            kwargs = selection_kwargs(args.selection, n)
+            label = scen if args.selection == "first-n" else f"{scen}/{args.selection}"
+            yield n, label, (lambda kwargs=kwargs, scen=scen: mapf_env.parallel_env(
+                "warehouse-10-20-10-2-1", scen, max_cycles=512, **kwargs)), None
 
 
 def pogema_cells(args):
@@ -101,7 +105,7 @@ def run(args) -> list[dict]:
     rows = []
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    csv_path = out / f"{args.suite}.csv"
+    csv_path = out / f"{args.suite}{_suffix(args)}.csv"
     done = set()
     if csv_path.exists() and args.resume:
         with open(csv_path) as fh:
@@ -123,7 +127,11 @@ def run(args) -> list[dict]:
                     continue
                 if spec.split(":")[0] in DETERMINISTIC and seed != seeds[0]:
                     continue  # counted for every seed below
-                env = make_env()
+                try:
+                    env = make_env()
+                except ScenarioError as exc:  # even-3 and even-4 hold 430 and 440 rows
+                    print(f"skip {name} N={n}: {exc}", flush=True)
+                    break
                 pol = _policy(spec, seed, args.time_limit)
                 t0 = time.perf_counter()
                 if inst is not None:
@@ -229,6 +237,11 @@ def chart(table: dict, path: Path, title: str) -> None:
     fig.savefig(path, dpi=110)
 
 
+def _suffix(args) -> str:
+    return "" if getattr(args, "selection", "first-n") == "first-n" or args.suite != \
+        "warehouse" else f"-{args.selection}"
+
+
 def _ints(text: str) -> list[int]:
     out: list[int] = []
     for part in text.split(","):
@@ -243,6 +256,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--agents", type=_ints, default=None)
     p.add_argument("--policies", default=DEFAULT_POLICIES)
     p.add_argument("--files", type=_ints, default=[1, 2, 3, 4, 5])
+    p.add_argument("--selection", choices=("first-n", "buckets"), default="first-n",
+                   help="warehouse: the first N rows (default) or the thesis's buckets")
     p.add_argument("--seeds", type=_ints, default=[0, 1, 2])
     p.add_argument("--pogema-seeds", type=_ints, default=list(range(128)))
     p.add_argument("--time-limit", type=float, default=30.0,
@@ -257,15 +272,16 @@ def main(argv: list[str] | None = None) -> int:
     if args.agents is None:
         args.agents = [100, 300, 450] if args.suite == "warehouse" else [32, 64, 96, 128, 160, 192]
     if args.table_only:
-        with open(Path(args.out) / f"{args.suite}.csv") as fh:
+        with open(Path(args.out) / f"{args.suite}{_suffix(args)}.csv") as fh:
             rows = list(csv.DictReader(fh))
     else:
         rows = run(args)
     text, table = summarise(rows)
     print(text)
     out = Path(args.out)
-    (out / f"{args.suite}.md").write_text(text + "\n")
-    chart(table, out / f"{args.suite}.png", f"{args.suite}: learned vs planners")
+    stem = f"{args.suite}{_suffix(args)}"
+    (out / f"{stem}.md").write_text(text + "\n")
+    chart(table, out / f"{stem}.png", f"{stem}: learned vs planners")
     return 0
 
 

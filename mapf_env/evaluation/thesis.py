@@ -136,7 +136,8 @@ def _range(values: list[float]) -> str:
 def thesis_rows(records: Sequence[EpisodeRecord], num_scenarios: int | None = None,
                 ) -> list[list[object]]:
     """Rows of :data:`THESIS_HEADERS`; steps and SOC are means (min-max) over solved scenarios,
-    runtimes cover every planner call of every run (failed calls included), overhead is the
+    runtimes cover every planner call of every run (failed calls included; for a policy without
+    planner calls, such as the learned one, every step's ``act`` time), overhead is the
     median over runs of the share of wall time outside planner calls. Scenarios skipped after a
     failure at fewer robots count as not solved and are marked "not run"."""
     groups: dict[tuple[int, str], list[EpisodeRecord]] = defaultdict(list)
@@ -149,6 +150,8 @@ def thesis_rows(records: Sequence[EpisodeRecord], num_scenarios: int | None = No
         rs = [r for r in rs if not r.aborted.startswith(NOT_RUN)]
         solved = [r for r in rs if r.success]
         runtimes = np.concatenate([r.planner_runtimes() for r in rs] + [np.zeros(0)])
+        if not runtimes.size:  # a policy without planner calls (learned): its act() time
+            runtimes = np.array([st.action_time_s for r in rs for st in r.steps])
         overheads = [r.overhead_fraction for r in rs
                      if r.planner_calls and not math.isnan(r.overhead_fraction)]
         rows.append([

@@ -39,6 +39,7 @@ POLICY_CHOICES: dict[str, str] = {
     "PBS": "pbs",
     "CBS": "cbs",
     "Prioritized (PP)": "pp",
+    "Learned (shielded)": "learned",
     "Random": "random",
 }
 REPLAN_CHOICES: tuple[str, ...] = ("every_step", "on_deviation", "once")

@@ -417,6 +417,28 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
     return scorer, card
 
 
+def ship(model: str | Path, results: dict[str, Any] | None = None,
+         dest: str | Path | None = None) -> Path:
+    """Copy a trained model and its card to the bundled location (default
+    ``mapf_env/data/models/learned-dense.npz``), adding the file's sha256 and ``results``."""
+    import hashlib
+    import shutil
+
+    from mapf_env.policies.learned import bundled_model_path, card_path
+
+    src = Path(model)
+    dest = Path(dest) if dest is not None else bundled_model_path()
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(src, dest)
+    card = json.loads(card_path(src).read_text())
+    card["model"]["file"] = dest.name
+    card["model"]["sha256"] = hashlib.sha256(dest.read_bytes()).hexdigest()
+    if results is not None:
+        card["results"] = results
+    card_path(dest).write_text(json.dumps(card, indent=2) + "\n")
+    return dest
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m mapf_env.rl.dense_imitation",
                                 description="PBS demonstrations on warehouses -> cloning -> "
