@@ -25,7 +25,11 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from mapf_env.cli_options import add_planning_options as _add_planning_options
+from mapf_env.datasets import add_subparser as add_datasets_subparser
 from mapf_env.errors import MapfEnvError
+from mapf_env.rl import loading as rl_loading  # torch-free: torch loads when a model does
+from mapf_env.rl.cli import add_train_subparser  # torch loads when the command runs
 
 PROG = "mapf-env"
 
@@ -56,29 +60,6 @@ def _name_list(text: str) -> list[str]:
     if not values:
         raise argparse.ArgumentTypeError(f"expected comma-separated names, found {text!r}")
     return values
-
-
-def _positive_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(f"expected a number of seconds, found {text!r}") from exc
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, found {text!r}")
-    return value
-
-
-def _add_planning_options(parser: argparse.ArgumentParser, time_limit: float) -> None:
-    from mapf_env.policies import REPLAN_MODES
-
-    parser.add_argument("--replan", choices=REPLAN_MODES, default="every_step",
-                        help="when experts call the planner (default: every_step, as the thesis)")
-    parser.add_argument("--time-limit", type=_positive_float, default=time_limit,
-                        help=f"seconds per planner call (default: {time_limit:g})")
-    parser.add_argument("--switch", choices=("if_better", "always"), default="if_better",
-                        help="adopt a fresh plan only if it is cheaper than the rest of the "
-                             "current one (default), or always (the thesis's controller "
-                             "literally; can livelock suboptimal planners)")
 
 
 def _write_charts(records: list, out: Path) -> list[Path]:
@@ -115,11 +96,11 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
     from mapf_env.maps import write_map, write_scenario
     from mapf_env.maps.generators import warehouse
+    from mapf_env.maps.scenarios import generate
     from mapf_env.policies import make_policy
-    from mapf_env.scenarios import generate
 
     grid = warehouse(args.warehouse)
     scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
@@ -172,6 +153,16 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="number of robots (after --buckets: the first N of those rows)")
     p.add_argument("--buckets", default=None,
                    help="scenario buckets to use, e.g. 0-9 or 0-2,5 (the thesis's selection)")
+    p.add_argument("--tasks", default=None,
+                   help="a task file (starts + checkpoint sequences, docs/lifelong.md) instead "
+                        "of --scen")
+    p.add_argument("--goals", choices=("random", "warehouse"), default=None,
+                   help="generated goals (seeded by --seed) instead of the scenario's")
+    p.add_argument("--checkpoints", type=int, default=1,
+                   help="generated goals per robot at reset, with --goals (default: 1)")
+    p.add_argument("--task-mode", choices=("one_shot", "lifelong"), default="one_shot",
+                   help="one_shot: done when every checkpoint is visited; lifelong: new goals "
+                        "until --max-cycles (default: one_shot)")
     p.add_argument("--policy", default="pbs",
                    help=f"one of {', '.join(policy_choices())} (planners take options: "
                         "cbs:heuristic=wdg:reasoning=target+corridor), or a trained model file "
@@ -189,6 +180,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-warmup", action="store_true",
                    help="skip the untimed warm-up of a planner policy (numba compilation or "
                         "cache loading would then count in the first step's runtime)")
+    p.add_argument("--rosbag", type=Path, default=None, metavar="FOLDER",
+                   help="also write the episode as a rosbag2 (MCAP storage) with the thesis's "
+                        "ROS 2 topics into this new folder (needs the ros2 extra)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -213,7 +207,7 @@ def cmd_run(args: argparse.Namespace) -> int:
     from mapf_env.evaluation import run_episode, save_records
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.thesis import warm_up
+    from mapf_env.evaluation.warmup import warm_up
     from mapf_env.policies import ExpertPolicy, make_policy
 
     save_animation = _animation_writer(args.render) if args.render else None
@@ -225,7 +219,9 @@ def cmd_run(args: argparse.Namespace) -> int:
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on
-                                obs_radius=getattr(policy, "obs_radius", 5))
+                                obs_radius=getattr(policy, "obs_radius", 5),
+                                tasks=args.tasks, goals=args.goals,
+                                num_checkpoints=args.checkpoints, task_mode=args.task_mode)
     hooks: dict[str, Any] = {}
     trajectory_log = None
     if args.render:
@@ -234,8 +230,15 @@ def cmd_run(args: argparse.Namespace) -> int:
 
         trajectory_log = TrajectoryLog(policy)
         hooks = {"on_reset": trajectory_log.on_reset, "on_step": trajectory_log.on_step}
-    scenario = Path(args.scen).stem if args.scen else "generated"
+    scenario = (Path(args.scen).stem if args.scen else Path(args.tasks).stem if args.tasks
+                else "generated")
     selection = f"buckets {args.buckets}" if args.buckets else "first-n"
+    bag = None
+    if args.rosbag is not None:   # mapf_env.ros2.bag: hooks and a wrapped policy
+        from mapf_env.ros2.bag import recording
+
+        policy, hooks, bag = recording(args.rosbag, policy, hooks, labels={
+            "policy": policy.name, "map": args.map, "scenario": scenario, "selection": selection})
     try:
         with progress_bar(args.max_cycles, policy.name, enabled=not args.no_progress,
                           leave=False) as bar:
@@ -243,6 +246,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                                  selection=selection, progress=bar, **hooks)
     finally:
         env.close()
+        if bag is not None:
+            bag.close()
     print(episode_table([record]))
     out: Path = args.out
     save_records([record], out, stem="episode")
@@ -286,6 +291,13 @@ def _configure_bench_thesis(p: argparse.ArgumentParser) -> None:
                    help="skip the untimed warm-up run (numba compilation)")
     p.add_argument("--out", type=Path, default=Path("mapf_env_thesis"),
                    help="folder for records, tables and charts (default: ./mapf_env_thesis)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="worker processes for the runs (default 0: this process; a sweep, "
+                        "see `bench sweep`)")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS|local",
+                   help="run the runs on Ray (see `bench sweep --help`)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in --out (its sweep.csv)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -300,7 +312,8 @@ def cmd_bench_thesis(args: argparse.Namespace) -> int:
                          max_planner_failures=None if args.keep_going else 1,
                          skip_larger_after_failure=not args.keep_going,
                          warmup=not args.no_warmup, progress=not args.no_progress,
-                         step_progress=not args.no_progress, out=args.out)
+                         step_progress=not args.no_progress, out=args.out,
+                         workers=args.workers, ray=args.ray, resume=args.resume)
     print(f"thesis experiment: {args.map}, {len(args.scen)} scenario(s), protocol "
           f"{args.protocol}, replan {args.replan}, switch {args.switch}, "
           f"{args.time_limit:g} s per call "
@@ -346,19 +359,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "table next to ours and writes the charts.")
     _configure_bench_thesis(thesis)
     thesis.set_defaults(func=cmd_bench_thesis)
+    from mapf_env.evaluation.sweep_cli import add_subparser as add_sweep_subparser
 
-    try:
-        from mapf_env.datasets import add_subparser
-    except ImportError:  # pragma: no cover - datasets module missing in a partial install
-        pass
-    else:
-        add_subparser(sub)
-    try:
-        from mapf_env.rl.cli import add_train_subparser
-    except ImportError:  # pragma: no cover - the rl extra (torch, stable-baselines3) is missing
-        pass
-    else:
-        add_train_subparser(sub)
+    add_sweep_subparser(bench_sub)
+
+    add_datasets_subparser(sub)
+    add_train_subparser(sub)
     from mapf_env.gui.app import add_subparser as add_gui_subparser  # PySide6 loads on use
 
     add_gui_subparser(sub)
@@ -382,6 +388,7 @@ def _missing_dependency(exc: ImportError) -> str | None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of ``mapf-env``; returns the exit code."""
+    rl_loading.register()  # --policy model.zip
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

@@ -128,7 +128,8 @@ def test_load_map_and_scenario_fill_the_table(loaded):
     rows = table(loaded)
     assert len(rows) == 5
     assert rows[0] == {"id": "0", "position": "(0,0)", "start": "(0,0)", "goal": "(2,6)",
-                       "step": "0", "last action": "", "heuristic": "8", "bucket": "0"}
+                       "checkpoints": "", "step": "0", "last action": "", "heuristic": "8",
+                       "bucket": "0"}
     assert [r["bucket"] for r in rows] == ["0", "0", "1", "1", "2"]
     assert rows[4]["heuristic"] == "2"  # (0,3) -> (2,3) around nothing: straight down
     assert loaded.step == 0 and loaded.session.last_step == 0
@@ -282,6 +283,83 @@ def test_path_overlay_and_zoom(loaded):
     assert loaded.zoom_out() == before
 
 
+# -- checkpoints (issue 14): a stand-in for env.unwrapped.task_state() -------------------------
+def with_checkpoints(session, monkeypatch):
+    """Give every run's env a stand-in ``task_state()``: robot i's checkpoints are its start and
+    its goal, visited in order when it stands on them (the start at once)."""
+    from mapf_env.envs.tasks import TaskState
+
+    real_new_env = session.new_env
+
+    def new_env():
+        env = real_new_env()
+        inst = session.instance
+        n = inst.num_agents
+        cells = np.stack([inst.starts, inst.goals], axis=1).reshape(-1).astype(np.int32)
+        cursor = np.zeros(n, np.int32)
+
+        def task_state():
+            here = env.unwrapped.instance().starts
+            for i in range(n):
+                while cursor[i] < 2 and cells[2 * i + cursor[i]] == here[i]:
+                    cursor[i] += 1
+            return TaskState(cells, np.arange(0, 2 * n + 1, 2, dtype=np.int32), cursor.copy())
+
+        env.task_state = task_state
+        return env
+
+    monkeypatch.setattr(session, "new_env", new_env)
+
+
+def test_checkpoints_are_drawn_and_listed(loaded, monkeypatch, tmp_path):
+    from mapf_env.render.frame import GOAL_COLOR, SELECTED_COLOR
+
+    with_checkpoints(loaded.session, monkeypatch)
+    assert run_steps(loaded, 1) == 1
+    loaded.jump_to(0)
+    assert {r["checkpoints"] for r in table(loaded)} == {"1/2"}   # the starts: visited at once
+    assert loaded.grid_view.canvas.checkpoints is not None
+    assert loaded.start()
+    assert wait_until(lambda: loaded.session.record is not None and not loaded.run.playing, 60)
+    rows = table(loaded)
+    assert {r["checkpoints"] for r in rows} == {"2/2"}
+    assert all(r["position"] == r["goal"] for r in rows)
+    assert sum(int(r["step"]) for r in rows) == loaded.session.record.sum_of_costs
+
+    def start_centre():
+        pixels, origin = loaded.grid_view.canvas.frame()
+        ts = loaded.grid_view.canvas.renderer.tile_size
+        return tuple(pixels[ts // 2 - origin.y(), ts // 2 - origin.x()])  # robot 0's start (0,0)
+
+    assert start_centre() == GOAL_COLOR          # visited: the red dot
+    loaded.select_robot(0)
+    assert start_centre() == SELECTED_COLOR      # the selected robot's checkpoints: highlighted
+    out = tmp_path / "checkpoints.gif"
+    assert loaded.export_animation(out, substeps=2, tile_size=12)
+    assert loaded.session.trajectory().tasks is not None
+
+
+def test_lifelong_random_goals_through_the_env(loaded):
+    """The real env's task_state(): generated goals keep coming, the table follows them."""
+    assert loaded.set_task_options("lifelong", "random", 2)
+    assert loaded.set_policy("PBS")
+    assert run_steps(loaded, 8) == 8
+    s = loaded.session
+    assert all(t is not None for t in s.tasks) and s.tasks[-1].mode == "lifelong"
+    grid = s.instance.grid
+    last = s.tasks[-1]
+    counts = list(zip(last.cursor, last.lengths, strict=True))
+    for row, goal, (done, total) in zip(table(loaded), grid.coords(last.current()), counts,
+                                        strict=True):
+        assert row["goal"] == f"({goal[0]},{goal[1]})"
+        assert row["checkpoints"] == f"{done}/{total}" and total >= 2
+    assert loaded.grid_view.canvas.checkpoints is s.tasks[-1]
+    assert not loaded.set_task_options("lifelong", None)   # a scenario's goals would not follow
+    assert "generated goals" in loaded.last_error
+    assert not loaded.set_task_options("sometimes")
+    assert s.env_options["task_mode"] == "lifelong"       # unchanged by the refused calls
+
+
 # -- bad input changes nothing ------------------------------------------------------------------
 def test_bad_map_file_leaves_state_and_shows_message(loaded, tmp_path):
     grid, scen, n = loaded.session.grid, loaded.session.scenario, loaded.session.num_agents
@@ -406,8 +484,10 @@ def test_command_line_options_go_through_the_window_methods(window, files):
     map_path, scen_path = files
     args = build_parser().parse_args(["--map", str(map_path), "--scen", str(scen_path),
                                       "--buckets", "0-1", "--agents", "3", "--policy", "cbs",
-                                      "--replan", "once", "--time-limit", "5"])
+                                      "--replan", "once", "--time-limit", "5",
+                                      "--goals", "random", "--checkpoints", "3"])
     configure(window, args)
+    assert window.session.env_options == {"goals": "random", "num_checkpoints": 3}
     assert window.last_error is None
     assert window.session.num_agents == 3 and window.session.buckets == [0, 1]
     assert window.session.policy_label == "CBS" and window.session.replan == "once"
@@ -513,16 +593,3 @@ def test_mapf_env_gui_subcommand(qapp, files):
     assert seen["policies"] == ["CBS"]
 
 
-def test_worker_warms_up_built_in_planners_once_per_process(monkeypatch):
-    """The first run's step 0 must not carry numba's compilation / cache loading."""
-    from mapf_env.gui import worker
-    from mapf_env.policies import ExpertPolicy, RandomPolicy
-
-    monkeypatch.setattr(worker, "_WARMED", set())
-    policy = ExpertPolicy("pbs")
-    assert worker.warm_up(policy) and policy.calls > 0   # it ran a whole tiny episode
-    assert not worker.warm_up(ExpertPolicy("pbs"))       # once per planner class
-    assert worker.warm_up(ExpertPolicy("cbs"))
-    slow = ExpertPolicy(SlowPlanner(), time_limit=5.0)   # not ours: left alone
-    assert not worker.warm_up(slow) and slow.planner.calls == 0
-    assert not worker.warm_up(RandomPolicy())

@@ -10,6 +10,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.planners.base import (
     STATUSES,
     Deadline,
@@ -20,7 +21,6 @@ from mapf_env.planners.base import (
     make_planner,
     path_costs,
     register_planner,
-    strip_trailing_waits,
 )
 
 register_planner("cbs", "mapf_env.planners.cbs:CBS")
@@ -28,6 +28,7 @@ register_planner("pbs", "mapf_env.planners.pbs:PBS")
 register_planner("pp", "mapf_env.planners.pp:PrioritizedPlanner")
 register_planner("pibt", "mapf_env.planners.pibt_planner:PIBTPlanner")
 register_planner("lacam", "mapf_env.planners.lacam:LaCAM")
+register_planner("rhcr", "mapf_env.planners.rhcr:RHCR")
 
 # Heavy modules (numba kernels) load on first use.
 _LAZY = {
