@@ -7,6 +7,9 @@
 * ``"pibt"`` (options ``swap``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
   env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
   plan every step);
+* ``"learned"`` -> the bundled learned model run through the collision shield
+  (:func:`mapf_env.policies.learned.make_learned`; options ``shield=none``, ``swap``,
+  ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``);
 * ``"rhcr"`` (``"rhcr:window=10:period=5"``, ``"rhcr:repair=false"``) ->
   :class:`~mapf_env.policies.rhcr.RHCRPolicy`: the windowed PBS of
   :mod:`mapf_env.planners.rhcr` every ``period`` steps, new goals repaired in between;
@@ -30,7 +33,7 @@ from mapf_env.policies.random import RandomPolicy
 
 def policy_choices() -> list[str]:
     """Spec words accepted by :func:`make_policy` (besides model paths)."""
-    return [*available_planners(), "random"]
+    return [*available_planners(), "learned", "random"]
 
 
 def _value(text: str) -> Any:
@@ -77,6 +80,10 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             raise MapfEnvError(f"expected options of policy 'pibt' among ['swap'], found {unknown}")
         swap = bool({**planner_options, **options}.get("swap", True))
         return PIBTPolicy(swap=swap, seed=seed, name=str(spec) if options else None)
+    if name == "learned":
+        from mapf_env.policies.learned import make_learned
+
+        return make_learned(options, seed=seed)
     if name == "rhcr" and replan == "every_step":
         # RHCR replans every `period` steps (the planner's option), not every step, and
         # repairs agents with new goals in between (mapf_env.policies.rhcr)
