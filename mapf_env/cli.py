@@ -66,7 +66,10 @@ def _write_charts(records: list, out: Path) -> list[Path]:
     from mapf_env.evaluation import plots
 
     written = plots.write_thesis_charts(records, out)
-    return list(written.values())
+    charts = list(written.values())
+    if any(r.task_mode == "lifelong" or any(c > 1 for c in r.goals_reached) for r in records):
+        charts += list(plots.write_lifelong_charts(records, out).values())
+    return charts
 
 
 # ---------------------------------------------------------------------------------------------
@@ -126,16 +129,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(episode_table(records))
     save_records(records, out, stem="episodes")
     charts = _write_charts(records, out)
-    charts.append(_summary_chart(records, out))
+    charts += _summary_chart(records, out)
     print(f"records and charts written to {out.resolve()}: "
           + ", ".join(p.name for p in charts))
     return 0
 
 
-def _summary_chart(records: list, out: Path) -> Path:
+def _summary_chart(records: list, out: Path) -> list[Path]:
+    """The over-agent-counts chart, when the records span more than one count."""
     from mapf_env.evaluation import plots
 
-    return plots.plot_summary(records, out / "summary.png")
+    if not plots.summary_worth_drawing(records):
+        return []
+    return [plots.plot_summary(records, out / "summary.png")]
 
 
 # ---------------------------------------------------------------------------------------------
