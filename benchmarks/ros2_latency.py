@@ -102,7 +102,7 @@ def main() -> int:
     instances = episode_instances(args.map, args.scen, args.agents, args.planner)
     print(f"{len(instances)} instances (one per step)")
 
-    domain = 100 + os.getpid() % 130
+    domain = 200 + os.getpid() % 30   # tests use 100..199
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     log_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"ros2_latency_{domain}.log"
     with log_path.open("wb") as log:

@@ -101,12 +101,17 @@ def main() -> int:
     local_s = time.perf_counter() - start
     by_key = {(r.scenario, r.num_agents): r for r in local}
 
-    domain = 100 + os.getpid() % 130
+    domain = 200 + os.getpid() % 30   # tests use 100..199
     work = Path(tempfile.mkdtemp(prefix="ros2_thesis_"))
+    planner_log = work / "planner.log"
     planner = _node(["planner", "--planner", args.planner, "--time-limit", str(args.time_limit),
-                     "--domain-id", str(domain), "--log-level", "WARNING"], work / "planner.log")
+                     "--domain-id", str(domain)], planner_log)
     rows = []
     try:
+        while "waiting for instances" not in planner_log.read_text(errors="replace"):
+            if planner.poll() is not None:
+                raise SystemExit(f"planner node exited:\n{planner_log.read_text()}")
+            time.sleep(0.2)
         for scen in scens:
             for n in counts:
                 r = by_key[(Path(scen).stem, n)]

@@ -19,7 +19,7 @@ REPO = Path(__file__).resolve().parents[1]
 def free_domain_id() -> int:
     """A domain id unlikely to be used by a parallel test run (pid and randomness mixed), so
     concurrent runs on one host do not see each other's nodes."""
-    return 100 + (os.getpid() * 7919 + random.randrange(1 << 20)) % 130
+    return 100 + (os.getpid() * 7919 + random.randrange(1 << 20)) % 100   # benchmarks: 200+
 
 
 def node_env() -> dict[str, str]:

@@ -29,14 +29,13 @@ def _logging(level: str) -> None:
 
 
 def cmd_planner(args: argparse.Namespace) -> int:
-    from mapf_env.ros2.planner_node import PlannerNode, warm_up
+    from mapf_env.ros2.planner_node import PlannerNode
 
     _logging(args.log_level)
     node = PlannerNode(args.planner, time_limit=args.time_limit, seed=args.seed,
-                       domain_id=args.domain_id, interface=args.interface)
+                       domain_id=args.domain_id, interface=args.interface,
+                       warmup=not args.no_warmup)
     try:
-        if not args.no_warmup:
-            warm_up(node.planner)
         node.serve(max_instances=args.max_instances)
     finally:
         node.close()
@@ -131,7 +130,10 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
                           "answer (default: 120)")
     ctl.add_argument("--wait-for-sim", type=_positive_float, default=60.0,
                      help="seconds to wait for the simulation's infos (default: 60)")
-    ctl.add_argument("--max-cycles", type=int, default=256, help="episode limit (default: 256)")
+    ctl.add_argument("--wait-for-planner", type=_positive_float, default=120.0,
+                     help="seconds to wait for a planner node to appear (default: 120)")
+    ctl.add_argument("--max-cycles", type=int, default=256,
+                     help="episode limit, as the simulation's --max-cycles (default: 256)")
     ctl.add_argument("--scenario-label", default="ros2", help="scenario name in the records")
     ctl.add_argument("--rosbag", type=Path, default=None,
                      help="also write the episode as a rosbag2 (MCAP) at this path")

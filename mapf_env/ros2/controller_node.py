@@ -247,9 +247,10 @@ def run_controller(args: argparse.Namespace) -> int:
             policy = ExpertPolicy(remote, replan=args.replan, time_limit=args.time_limit,
                                   switch=args.switch, name="ros2")
             env.policy = policy
-            if not client.wait_for_planner(args.wait_for_sim):
+            if not client.wait_for_planner(args.wait_for_planner):
                 raise MessageError(f"expected a planner node on {m.INSTANCE_INFO} (domain "
-                                   f"{args.domain_id}), found none after {args.wait_for_sim:g} s")
+                                   f"{args.domain_id}), found none after "
+                                   f"{args.wait_for_planner:g} s")
             hooks: dict[str, Any] = {}
             bag = None
             runner: Any = policy

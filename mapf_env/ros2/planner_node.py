@@ -47,12 +47,16 @@ class PlannerNode:
         time_limit: seconds per planner call.
         seed: passed to every planner call.
         domain_id, interface: see :class:`~mapf_env.ros2.dds.Node`.
+        warmup: compile the planner before joining the domain, so that a controller that
+            discovers the node is answered at once (:func:`warm_up`).
     """
 
     def __init__(self, planner: str = "pbs", *, time_limit: float = 60.0, seed: int | None = None,
-                 domain_id: int = 0, interface: str | None = None) -> None:
+                 domain_id: int = 0, interface: str | None = None, warmup: bool = False) -> None:
         name, options = parse_planner_spec(planner)
         self.planner = make_planner(name, **options)
+        if warmup:
+            warm_up(self.planner)
         self.algorithm = str(getattr(self.planner, "name", name))
         self.time_limit = float(time_limit)
         self.seed = seed
