@@ -4,8 +4,9 @@ before the split) and this checkout, each in its own process, interleaved, on th
 Changed between the two: the space-time A* split into ``planners/kernels/`` (kernel code as it
 was), SIPP, octile tables and earliest arrivals on the shared ``core/heap.py``, SIPP resumable
 under the ``Deadline`` scheme (chunks of 1024 expansions instead of an in-kernel clock). Node
-counts and sums of costs must be equal; times are the median of ``--repeats`` solves after a
-warm-up. Prints one table.
+counts and sums of costs must be equal; times are CPU seconds of the solving process
+(``time.process_time``: the machine is shared, and other processes' load inflates wall time),
+the median of ``--repeats`` solves after a warm-up, the best over ``--rounds``. Prints one table.
 
     git archive 123744e mapf_env | tar -x -C /tmp/house_old
     python benchmarks/lowlevel_split.py --old /tmp/house_old --repeats 5
@@ -38,9 +39,9 @@ for planner, scen, n in cases:
     p.solve(sc.instance(grid, num_agents=5), time_limit=60.0)   # compile / load the cache
     times = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         r = p.solve(inst, time_limit=60.0, seed=0)
-        times.append(time.perf_counter() - t0)
+        times.append(time.process_time() - t0)
     s = r.stats
     out.append([planner, scen, n, r.status, s.sum_of_costs, s.hl_expanded, s.ll_expanded,
                 statistics.median(times)])
@@ -49,9 +50,9 @@ goals = sc.goals[:, 0] * grid.width + sc.goals[:, 1]
 octile_lengths(grid, starts[:10], goals[:10])
 times = []
 for _ in range(repeats):
-    t0 = time.perf_counter()
+    t0 = time.process_time()
     lengths = octile_lengths(grid, starts, goals)
-    times.append(time.perf_counter() - t0)
+    times.append(time.process_time() - t0)
 out.append(["octile", scen, len(starts), "ok", round(float(lengths.sum()), 6), 0, 0,
             statistics.median(times)])
 print(json.dumps(out))
@@ -85,11 +86,11 @@ def main() -> None:
             else:
                 best[label] = rows
     print(f"{'case':<22} {'status':<8} {'SOC':>10} {'HL exp':>7} {'LL exp':>9} "
-          f"{'before s':>9} {'after s':>9} {'after/before':>12}")
+          f"{'before cpu s':>12} {'after cpu s':>11} {'after/before':>12}")
     for b, a in zip(best["before"], best["after"], strict=True):
         same = b[3:7] == a[3:7]
         name = f"{a[0]} {a[1]} n={a[2]}"
-        print(f"{name:<22} {a[3]:<8} {a[4]:>10} {a[5]:>7} {a[6]:>9} {b[7]:>9.4f} {a[7]:>9.4f} "
+        print(f"{name:<22} {a[3]:<8} {a[4]:>10} {a[5]:>7} {a[6]:>9} {b[7]:>12.4f} {a[7]:>11.4f} "
               f"{a[7] / b[7]:>11.2f}x" + ("" if same else "  DIFFERENT: " + str(b[3:7])))
 
 

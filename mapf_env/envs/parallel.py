@@ -1,4 +1,4 @@
-# Over 500 lines: about 170 of them are the module docstring, which is the env's documentation
+# Over 500 lines: about 175 of them are the module docstring, which is the env's documentation
 # page (PettingZoo's convention); the code is under 500.
 """MAPF: multi-agent path finding on a MovingAI grid map, as a PettingZoo ``ParallelEnv``.
 

@@ -40,8 +40,16 @@ from mapf_env.core.heap import heap_pop, heap_push
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Deadline
+from mapf_env.planners.kernels.intervals import (
+    C_IV_FIRST,
+    C_IV_NUM,
+    C_STAMP,
+    CELL_FIELDS,
+    load_cell,
+    moves_into,
+    soft_stays,
+)
 from mapf_env.planners.reservation import (
-    E_A,
     E_AGENT,
     E_B,
     E_KIND,
@@ -49,7 +57,6 @@ from mapf_env.planners.reservation import (
     INF_TIME,
     KIND_STAY,
     ROLE_HARD,
-    ROLE_IGNORE,
     ROLE_SOFT,
     PathTable,
 )
@@ -71,121 +78,6 @@ CHUNK = 1024
 
 # node pool columns
 _CELL, _IV, _T, _CONF, _PARENT = 0, 1, 2, 3, 4
-
-
-# per-cell columns of the workspace's ``cells`` array (valid when column 0 equals the stamp)
-_C_STAMP, _C_IV_FIRST, _C_IV_NUM, _C_FIRST, _C_SOFT, _C_HMOVE, _C_SMOVE = range(7)
-CELL_FIELDS = 7
-
-
-@nb.njit(cache=True, nogil=True)
-def _load_cell(cell, ent, head, role, cells, stamp, iv_lo, iv_hi, iv_best, num_iv, compact,
-               num_compact, scratch):
-    """Read ``cell``'s reservations once per search: append its safe intervals (the complement
-    of its hard stays) to the interval pool, and copy its soft stays, hard moves and soft moves
-    (in that order) into the contiguous ``compact`` pool, which later lookups scan.
-
-    ``scratch`` is ``(4, n)``: rows 0-1 collect hard stays (sorted by start), rows 2-3 moves.
-    Returns the new sizes ``(num_iv, num_compact)``.
-    """
-    num_hard = 0
-    num_soft = 0
-    num_hmove = 0
-    num_smove = 0
-    e = head[cell]
-    while e >= 0:
-        r = role[ent[e, E_AGENT]]
-        if r != ROLE_IGNORE:
-            a = ent[e, E_A]
-            b = ent[e, E_B]
-            if ent[e, E_KIND] == KIND_STAY:
-                if r == ROLE_HARD:
-                    # insertion sort by start time; lists are short (one entry per visit)
-                    k = num_hard
-                    while k > 0 and scratch[0, k - 1] > a:
-                        scratch[0, k] = scratch[0, k - 1]
-                        scratch[1, k] = scratch[1, k - 1]
-                        k -= 1
-                    scratch[0, k] = a
-                    scratch[1, k] = b
-                    num_hard += 1
-                else:
-                    compact[num_compact + num_soft, 0] = a
-                    compact[num_compact + num_soft, 1] = b
-                    num_soft += 1
-            elif r == ROLE_HARD:
-                scratch[2, num_hmove] = a
-                scratch[3, num_hmove] = b
-                num_hmove += 1
-            else:  # soft moves fill the move rows from the far end
-                last = scratch.shape[1] - 1 - num_smove
-                scratch[2, last] = a
-                scratch[3, last] = b
-                num_smove += 1
-        e = ent[e, E_NEXT]
-    cells[cell, _C_STAMP] = stamp
-    cells[cell, _C_IV_FIRST] = num_iv
-    cells[cell, _C_FIRST] = num_compact
-    cells[cell, _C_SOFT] = num_soft
-    cells[cell, _C_HMOVE] = num_hmove
-    cells[cell, _C_SMOVE] = num_smove
-    num_compact += num_soft
-    for k in range(num_hmove):
-        compact[num_compact, 0] = scratch[2, k]
-        compact[num_compact, 1] = scratch[3, k]
-        num_compact += 1
-    for k in range(num_smove):
-        compact[num_compact, 0] = scratch[2, scratch.shape[1] - 1 - k]
-        compact[num_compact, 1] = scratch[3, scratch.shape[1] - 1 - k]
-        num_compact += 1
-
-    first_iv = num_iv
-    free_from = 0
-    for k in range(num_hard):
-        if scratch[0, k] > free_from:
-            iv_lo[num_iv] = free_from
-            iv_hi[num_iv] = scratch[0, k]
-            iv_best[num_iv] = -1
-            num_iv += 1
-        if scratch[1, k] > free_from:
-            free_from = scratch[1, k]
-    if free_from < INF_TIME:
-        iv_lo[num_iv] = free_from
-        iv_hi[num_iv] = INF_TIME
-        iv_best[num_iv] = -1
-        num_iv += 1
-    cells[cell, _C_IV_NUM] = num_iv - first_iv
-    return num_iv, num_compact
-
-
-@nb.njit(cache=True, nogil=True)
-def _soft_stays(cells, compact, cell, t_from, t_to):
-    """Number of (soft agent, step) pairs occupying a loaded ``cell`` at ``t_from..t_to``."""
-    if t_to < t_from:
-        return 0
-    total = 0
-    first = cells[cell, _C_FIRST]
-    for k in range(first, first + cells[cell, _C_SOFT]):
-        lo = max(compact[k, 0], t_from)
-        hi = min(compact[k, 1], t_to + 1)
-        if hi > lo:
-            total += hi - lo
-    return total
-
-
-@nb.njit(cache=True, nogil=True)
-def _moves_into(cells, compact, cell, hard, t, source):
-    """Number of hard (or soft) agents entering a loaded ``cell`` at step ``t`` from ``source``."""
-    first = cells[cell, _C_FIRST] + cells[cell, _C_SOFT]
-    count = cells[cell, _C_HMOVE]
-    if not hard:
-        first += count
-        count = cells[cell, _C_SMOVE]
-    total = 0
-    for k in range(first, first + count):
-        if compact[k, 0] == t and compact[k, 1] == source:
-            total += 1
-    return total
 
 
 @nb.njit(cache=True, nogil=True)
@@ -254,7 +146,7 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                     return SIPP_NO_PATH, pool, heap_keys, heap_nodes
                 holding = max(holding, ent[e, E_B])
             e = ent[e, E_NEXT]
-        num_iv, num_compact = _load_cell(start, ent, head, role, cells, stamp, iv_lo, iv_hi,
+        num_iv, num_compact = load_cell(start, ent, head, role, cells, stamp, iv_lo, iv_hi,
                                          iv_best, 0, compact, 0, scratch)
         if num_iv == 0 or iv_lo[0] > 0:
             return SIPP_NO_PATH, pool, heap_keys, heap_nodes
@@ -306,12 +198,12 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
             y = neighbors[x, action]
             if y < 0:
                 continue
-            if cells[y, _C_STAMP] != stamp:
-                num_iv, num_compact = _load_cell(y, ent, head, role, cells, stamp, iv_lo, iv_hi,
+            if cells[y, C_STAMP] != stamp:
+                num_iv, num_compact = load_cell(y, ent, head, role, cells, stamp, iv_lo, iv_hi,
                                                  iv_best, num_iv, compact, num_compact,
                                                  scratch)
-            first_iv = cells[y, _C_IV_FIRST]
-            for j in range(first_iv, first_iv + cells[y, _C_IV_NUM]):
+            first_iv = cells[y, C_IV_FIRST]
+            for j in range(first_iv, first_iv + cells[y, C_IV_NUM]):
                 y_lo = iv_lo[j]
                 y_hi = iv_hi[j]
                 if y_hi <= t + 1:
@@ -320,13 +212,13 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                     break
                 arrive = max(t + 1, y_lo)
                 latest = min(x_end, y_hi - 1)
-                while arrive <= latest and _moves_into(cells, compact, x, True, arrive, y) > 0:
+                while arrive <= latest and moves_into(cells, compact, x, True, arrive, y) > 0:
                     arrive += 1  # a hard agent comes the other way: wait a step
                 if arrive > latest:
                     continue
-                new_conf = (conf + _soft_stays(cells, compact, x, t + 1, arrive - 1)
-                            + _soft_stays(cells, compact, y, arrive, arrive)
-                            + _moves_into(cells, compact, x, False, arrive, y))
+                new_conf = (conf + soft_stays(cells, compact, x, t + 1, arrive - 1)
+                            + soft_stays(cells, compact, y, arrive, arrive)
+                            + moves_into(cells, compact, x, False, arrive, y))
                 best = iv_best[j]
                 if best >= 0 and (pool[best, _T] < arrive
                                   or (pool[best, _T] == arrive and pool[best, _CONF] <= new_conf)):
@@ -425,7 +317,7 @@ class SippWorkspace:
         """Size the pools for ``table`` and return a fresh stamp."""
         self._reserve(table.num_entries)
         if self.stamp >= np.iinfo(np.int32).max - 1:
-            self.cells[:, _C_STAMP] = 0
+            self.cells[:, C_STAMP] = 0
             self.stamp = 0
         self.stamp += 1
         return self.stamp
