@@ -99,9 +99,10 @@ class MLPScorer:
         h = np.asarray(x, dtype=np.float32).reshape(x.shape[0], -1)
         # One BLAS thread: these products are small, and on a loaded machine OpenBLAS's
         # spinning worker threads made a 100-agent step 30x slower (docs/rl.md).
-        threads = _BLAS[0]() if _BLAS is not None else 1
-        if threads != 1:
-            _BLAS[1](1)
+        blas = _BLAS
+        threads = blas[0]() if blas is not None else 1
+        if blas is not None and threads != 1:
+            blas[1](1)
         try:
             for k, (w, b) in enumerate(self.layers):
                 h = h @ w
@@ -109,8 +110,8 @@ class MLPScorer:
                 if k < len(self.layers) - 1:
                     np.maximum(h, 0.0, out=h)
         finally:
-            if threads != 1:
-                _BLAS[1](threads)
+            if blas is not None and threads != 1:
+                blas[1](threads)
         return h
 
     def save(self, path: str | Path, card: dict[str, Any] | None = None) -> Path:
@@ -123,7 +124,8 @@ class MLPScorer:
         meta = {"format": MODEL_FORMAT, "radius": self.radius, "channels": list(self.channels),
                 "layers": len(self.layers)}
         with open(path, "wb") as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            savez: Any = np.savez_compressed   # numpy's stub types **arrays as allow_pickle
+            savez(fh, meta=np.array(json.dumps(meta)), **arrays)
         if card is not None:
             card = {**card, "model": {**meta, "parameters": self.num_parameters,
                                       "file": path.name}}
