@@ -260,6 +260,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     charts = _write_charts([record], out)
     if save_animation is not None:
         animation = out / f"episode.{args.render}"
+        # a long episode takes a while to encode (about 25 ms a frame): say so first
+        print(f"writing {animation.name} ({record.num_steps} steps)...", flush=True)
         save_animation(trajectory_log, animation)
         charts.append(animation)
     print(f"records and charts written to {out.resolve()}: " + ", ".join(p.name for p in charts))

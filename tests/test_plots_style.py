@@ -62,3 +62,20 @@ def test_summary_lines_use_the_same_styles():
 
 if __name__ == "__main__":  # pragma: no cover
     pytest.main([__file__])
+
+
+@needs("matplotlib", "viz")
+def test_long_series_thin_their_markers_and_interleave():
+    import numpy as np
+
+    from mapf_env.evaluation.records import EpisodeRecord
+
+    base = record("pbs")
+    step = base.steps[0]
+    long = dataclasses.replace(base, steps=[dataclasses.replace(step, step=t) for t in range(120)])
+    fig = plots.plot_soc_over_steps([long, dataclasses.replace(long, policy="cbs")])
+    a, b = fig.axes[0].get_lines()
+    assert isinstance(long, EpisodeRecord)
+    (a0, ea), (b0, eb) = a.get_markevery(), b.get_markevery()
+    assert ea == eb == 3 and a0 != b0          # 40 markers each, not on the same points
+    assert np.array_equal(a.get_ydata(), b.get_ydata())

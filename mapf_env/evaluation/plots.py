@@ -113,7 +113,11 @@ def _over_steps(ax: Any, records: Sequence[EpisodeRecord], value: str, ylabel: s
         if xs.size == 0:
             continue
         positive |= bool((ys > 0).any())
-        ax.plot(xs, ys, label=label, **line_style(k))
+        style = line_style(k)
+        if xs.size > 50:   # long runs: about 40 markers per line, offset so equal lines interleave
+            every = xs.size // 40
+            style["markevery"] = ((k * max(1, every // 2)) % every, every)
+        ax.plot(xs, ys, label=label, **style)
         for step in (s.step for s in record.steps if s.failure):
             # a failed call has no plan: a vertical mark, so the gap is not mistaken for no data
             ax.axvline(step, color="red", alpha=0.25, linestyle=":", linewidth=1)
