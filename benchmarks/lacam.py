@@ -132,6 +132,12 @@ def med(values: list[float]) -> str:
     return f"{statistics.median(values):.3f}" if values else "-"
 
 
+def soc_ratio(ours: list[int], cpp: list[int]) -> str:
+    if not ours or len(ours) != len(cpp):
+        return "-"
+    return f"{statistics.mean(ours) / statistics.mean(cpp):.3f}"
+
+
 def section_pibt(args, grid, scens) -> None:
     print("\n## PIBT (first N rows, at most", args.pibt_steps, "steps)")
     print("| N | plain solved | plain SOC/LB | swap solved | swap SOC/LB | swap median s |")
@@ -190,12 +196,13 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
     print(f"\n## LaCAM first solution vs lacam3 --no-star (limit {args.time_limit:g} s)")
     print("| N | files | ours solved | ours median s (wall / CPU) | lacam3 solved "
           "| lacam3 median s (comp_time / CPU) | lacam3 in issue | ours SOC even-1 "
-          "| lacam3 SOC even-1 |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| lacam3 SOC even-1 | mean SOC ours / lacam3 |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     planner = make_planner("lacam", anytime=False)
     for n in args.agents:
         ours_t, ours_c, cpp_t, cpp_c, ours_ok, cpp_ok, files = [], [], [], [], 0, 0, 0
         soc1 = cpp1 = "-"
+        ours_soc, cpp_soc = [], []
         for scen, path in zip(scens, scen_paths, strict=True):
             if scen.num_agents < n:
                 continue
@@ -207,6 +214,7 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
                 ours_ok += 1
                 ours_t.append(r["wall"] + tables)
                 ours_c.append(r["cpu"] + tables)
+                ours_soc.append(r["soc"])
                 if path.stem.endswith("even-1"):
                     soc1 = str(r["soc"])
             if args.lacam3:
@@ -215,11 +223,13 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
                     cpp_ok += 1
                     cpp_t.append(c["comp_time"] / 1000.0)
                     cpp_c.append(c["cpu"])
+                    cpp_soc.append(c["soc"])
                     if path.stem.endswith("even-1"):
                         cpp1 = str(c["soc"])
         print(f"| {n} | {files} | {ours_ok}/{files} | {med(ours_t)} / {med(ours_c)} | "
               f"{cpp_ok}/{files if args.lacam3 else 0} | {med(cpp_t)} / {med(cpp_c)} | "
-              f"{LACAM3_FIRST_S.get(n, '-')} | {soc1} | {cpp1} |", flush=True)
+              f"{LACAM3_FIRST_S.get(n, '-')} | {soc1} | {cpp1} | {soc_ratio(ours_soc, cpp_soc)} |",
+              flush=True)
 
 
 def section_anytime(args, grid, scens, map_path, scen_paths) -> None:
@@ -243,8 +253,8 @@ def section_anytime(args, grid, scens, map_path, scen_paths) -> None:
 
 def section_generated(args) -> None:
     print(f"\n## Generated instances (scenarios.generate, kind random, seed {args.seed})")
-    print("| map | N | ours status | ours s (wall, incl. tables) | ours SOC/LB "
-          "| lacam3 s (comp_time) | lacam3 SOC/LB |")
+    print(f"| map | N | ours status ({args.time_limit:g} s) | ours s (wall / CPU, incl. tables) "
+          "| ours SOC/LB | lacam3 s (comp_time / CPU) | lacam3 SOC/LB |")
     print("|---|---|---|---|---|---|---|")
     planner = make_planner("lacam", anytime=False)
     for item in args.generated.split(","):
@@ -254,8 +264,8 @@ def section_generated(args) -> None:
         inst = scen.instance(grid)
         tables = distance_tables_s(inst)
         r = solve(planner, inst, args.time_limit, args.seed)
-        ours = (f"{r['wall'] + tables:.2f}", f"{r['soc'] / r['lb']:.3f}"
-                if r["status"] == "solved" else "-")
+        ours = (f"{r['wall'] + tables:.2f} / {r['cpu'] + tables:.2f}",
+                f"{r['soc'] / r['lb']:.3f}" if r["status"] == "solved" else "-")
         cpp = ("-", "-")
         if args.lacam3:
             with tempfile.TemporaryDirectory() as tmp:
@@ -264,7 +274,10 @@ def section_generated(args) -> None:
                 c = run_lacam3(args.lacam3, map_path, scen_path, int(n), args.time_limit,
                                args.seed, False)
             if c.get("solved"):
-                cpp = (f"{c['comp_time'] / 1000:.2f}", f"{c['soc'] / c['soc_lb']:.3f}")
+                cpp = (f"{c['comp_time'] / 1000:.2f} / {c['cpu']:.2f}",
+                       f"{c['soc'] / c['soc_lb']:.3f}")
+            else:
+                cpp = (f"not solved / {c['cpu']:.2f}", "-")
         print(f"| warehouse-{spec} | {n} | {r['status']} | {ours[0]} | {ours[1]} | {cpp[0]} "
               f"| {cpp[1]} |", flush=True)
 
