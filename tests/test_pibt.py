@@ -270,3 +270,11 @@ def test_pibt_policy__new_goal_gets_new_preferences():
     assert policy.act(env, {"agent_0": None}) == {"agent_0": 4}  # right
     env.reset(options={"instance": Instance(grid, np.array([2]), np.array([0]))})
     assert policy.act(env, {"agent_0": None}) == {"agent_0": 3}  # left: the goal moved
+
+
+def test_pibt_policy__remove_mode_keeps_rows_by_agent_name(warehouse_map, warehouse_even1):
+    env = parallel_env(warehouse_map, warehouse_even1, num_agents=40, max_cycles=300,
+                       on_goal="remove")
+    record = run_episode(env, PIBTPolicy(seed=1), seed=0)
+    assert record.success
+    assert sum(step.collisions for step in record.steps) == 0

@@ -41,6 +41,8 @@ POLICY_CHOICES: dict[str, str] = {
     "PBS": "pbs",
     "CBS": "cbs",
     "Prioritized (PP)": "pp",
+    "PIBT": "pibt",
+    "LaCAM": "lacam",
     "Random": "random",
 }
 REPLAN_CHOICES: tuple[str, ...] = ("every_step", "on_deviation", "once")

@@ -112,10 +112,10 @@ class LNSRefiner:
         ok = True
         for a in self.rng.permutation(agents).tolist():
             result = self.sipp.plan(a, self.table, self.role, deadline=deadline)
-            if not result.found:
+            path = result.path
+            if path is None:
                 ok = False
                 break
-            path = result.path
             new[a] = path
             self.table.set_path(a, path)
             self.role[a] = ROLE_HARD
