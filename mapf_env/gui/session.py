@@ -41,6 +41,8 @@ POLICY_CHOICES: dict[str, str] = {
     "PBS": "pbs",
     "CBS": "cbs",
     "Prioritized (PP)": "pp",
+    "PIBT": "pibt",
+    "LaCAM": "lacam",
     "Learned (shielded)": "learned",
     "Random": "random",
 }
