@@ -11,7 +11,8 @@ The grid: the generated warehouse-10-20-10-2-1, a generated scenario per cell (s
 
 Every mode writes a fresh table (nothing resumes). Rounds run the modes in rotating order so a
 busy phase of a shared machine hits each; the table shows each mode's median wall time and its
-ratio to the serial median, and every run.
+ratio to the serial median, and every run. After each round a control (the same pure-Python
+work on 2 processes and on 1) says how much of a second core the machine had to give.
 
     python benchmarks/sweep_speedup.py              # 2 rounds
     python benchmarks/sweep_speedup.py --rounds 3 --ray   # adds a 2-actor local Ray run
@@ -30,6 +31,28 @@ from mapf_env.evaluation.sweep import SweepConfig, cells, prepare_cell, run_swee
 CONFIG = SweepConfig(name="speedup", maps=("warehouse-10-20-10-2-1",), scenarios=("generated",),
                      agents=(10, 20, 30, 40), policies=("pbs",), seeds=tuple(range(10)),
                      max_cycles=256, cell_time_limit=300.0)
+
+
+def _spin(n: int) -> int:
+    total = 0
+    for i in range(n):
+        total += i
+    return total
+
+
+def cpu_control(work: int = 4_000_000) -> float:
+    """How much parallel capacity the machine has right now: the time of 4 equal pure-Python
+    tasks on 2 processes over their time on 1 (0.5: two free cores; 1.0: none)."""
+    import multiprocessing as mp
+
+    times = []
+    for n in (1, 2):
+        with mp.get_context("spawn").Pool(n) as pool:
+            pool.map(_spin, [1000] * n)
+            start = time.perf_counter()
+            pool.map(_spin, [work] * 4)
+            times.append(time.perf_counter() - start)
+    return times[1] / times[0]
 
 
 def run_mode(mode: str) -> float:
@@ -52,13 +75,18 @@ def main() -> None:
     prepare_cell(CONFIG, cells(CONFIG)[0])   # the serial baseline's warm-up, untimed
     modes = ["serial", "2 workers", "1 worker"] + (["ray 2"] if args.ray else [])
     times: dict[str, list[float]] = {m: [] for m in modes}
+    controls = []
     for r in range(args.rounds):
         order = modes[r % len(modes):] + modes[: r % len(modes)]
         for mode in order:
             times[mode].append(run_mode(mode))
             print(f"round {r + 1} {mode}: {times[mode][-1]:.1f} s", flush=True)
+        controls.append(cpu_control())
+        print(f"round {r + 1} cpu control (2 procs / 1 proc): {controls[-1]:.2f}", flush=True)
     base = statistics.median(times["serial"])
-    print(f"\n40 cells, {os.cpu_count()} CPUs; median of {args.rounds} rounds")
+    print(f"\n40 cells, {os.cpu_count()} CPUs; median of {args.rounds} rounds; cpu control "
+          f"(4 pure-Python tasks, 2 processes / 1; 0.50 = two free cores) per round: "
+          + ", ".join(f"{c:.2f}" for c in controls))
     print("| mode | median wall s | / serial | runs |")
     print("|---|---|---|---|")
     for mode in modes:

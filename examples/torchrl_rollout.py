@@ -41,10 +41,10 @@ def masked_random_policy(td):
     """A random action among the allowed moves of each agent (any group layout)."""
     import torch
 
-    for group in td.keys():
+    for group in td.keys():  # noqa: SIM118 - iterating a TensorDict walks its batch dim
         if group in ("done", "terminated", "truncated") or not hasattr(td[group], "keys"):
             continue
-        if "action_mask" not in td[group].keys():
+        if "action_mask" not in td[group].keys():  # noqa: SIM118
             continue
         mask = td[group, "action_mask"].float()
         td[group, "action"] = torch.multinomial(mask.reshape(-1, mask.shape[-1]), 1).reshape(

@@ -97,6 +97,7 @@ def _configure_demo(p: argparse.ArgumentParser) -> None:
 def cmd_demo(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
     from mapf_env.evaluation.warmup import warm_up
@@ -113,7 +114,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     write_scenario(scen, out / f"{scen.name}.scen")
     print(f"map {grid.name} ({grid.height}x{grid.width}, {grid.num_free_cells} free cells), "
           f"scenario {scen.name} ({args.agents} robots, {args.kind}, seed {args.seed})")
-    warm_up(args.planners, grid, scen)   # numba compilation / cache loading stays out of the timings
+    with compiling_notice():   # a fresh install compiles here: say so, and keep saying it
+        warm_up(args.planners, grid, scen)   # numba compilation / cache loading stays out of the timings
     env = mapf_env.parallel_env(grid, scen, num_agents=args.agents, max_cycles=args.max_cycles)
     records = []
     try:
@@ -211,6 +213,7 @@ def _animation_writer(kind: str) -> Any:
 def cmd_run(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
     from mapf_env.evaluation.warmup import warm_up
@@ -221,7 +224,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                          switch=args.switch, seed=args.seed)
     if isinstance(policy, ExpertPolicy) and not args.no_warmup:
         # numba compilation / cache loading stays out of the recorded runtimes (as in demo)
-        warm_up([args.policy], args.map, args.scen)
+        with compiling_notice():
+            warm_up([args.policy], args.map, args.scen)
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on

@@ -3,7 +3,10 @@
 numba compiles a kernel (or loads it from its cache) on its first call, and the kernels touch
 their buffers the first time; without a warm-up that cost is the first step's runtime (a spike at
 step 0 of every runtime chart). The CLI, the thesis reproduction, the benchmarks and the GUI's
-episode worker all call :func:`warm_up`.
+episode worker all call :func:`warm_up`. After the episodes each planner also solves three tiny
+hand-made instances (a corridor, a goal inside a corridor, a rectangle crossing) whose conflict
+reasoning an easy episode never reaches: on a fresh install the first CBS step of the demo
+otherwise spent seconds compiling the corridor-target kernel.
 """
 
 from __future__ import annotations
@@ -78,4 +81,30 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
                 run_episode(env, policy, seed=0)   # a real episode resets the policy again
         finally:
             env.close()
+    for policy in chosen:
+        _solve_conflict_patterns(policy.planner, time_limit)
     return True
+
+
+#: A shelf aisle (row 1, with pockets at the corners) and an open room: the conflict patterns
+#: whose reasoning kernels an easy warm-up episode never reaches (corridor, corridor-target,
+#: rectangle, target), so that their compilation is not the first real step's runtime.
+_AISLE = ".@@@@@@@@@.\n...........\n.@@@@@@@@@."
+_PATTERNS: tuple[tuple[str, tuple[tuple[int, int], ...], tuple[tuple[int, int], ...]], ...] = (
+    (_AISLE, ((1, 6), (1, 4)), ((0, 0), (2, 10))),              # head-on in a corridor
+    (_AISLE, ((1, 5), (1, 6)), ((1, 4), (0, 0))),               # a goal in front of a follower
+    ("\n".join(["." * 8] * 8), ((2, 0), (0, 2)), ((5, 6), (6, 5))),   # a rectangle crossing
+)
+
+
+def _solve_conflict_patterns(planner: Any, time_limit: float) -> None:
+    import numpy as np
+
+    from mapf_env.core.grid import GridMap
+    from mapf_env.core.instance import Instance
+
+    for text, starts, goals in _PATTERNS:
+        grid = GridMap.from_ascii(text, name="warm-up")
+        inst = Instance(grid, np.array([grid.cell_id(*s) for s in starts]),
+                        np.array([grid.cell_id(*g) for g in goals]))
+        planner.solve(inst, time_limit=min(time_limit, 10.0))
