@@ -4,6 +4,7 @@ on a small warehouse. The controller's records equal those of the same episode r
 
 from __future__ import annotations
 
+import signal
 import subprocess
 import sys
 
@@ -13,7 +14,14 @@ pytest.importorskip("cyclonedds")
 pytest.importorskip("matplotlib")
 pytestmark = pytest.mark.ros2
 
-from ros2_helpers import REPO, free_domain_id, node_env, node_process, wait_for_text  # noqa: E402
+from ros2_helpers import (  # noqa: E402
+    REPO,
+    free_domain_id,
+    node_env,
+    node_process,
+    stop,
+    wait_for_text,
+)
 
 import mapf_env  # noqa: E402
 from mapf_env.evaluation import read_json, run_episode  # noqa: E402
@@ -72,3 +80,22 @@ def test_three_nodes__episode_equals_the_in_process_run(files, tmp_path):
     back = read_episode(tmp_path / "bag")   # the controller's bag tells the same story
     assert (back.num_steps, back.sum_of_costs, back.agent_costs) == \
         (record.num_steps, record.sum_of_costs, record.agent_costs)
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM])
+def test_sim_node__stops_cleanly_on_signal(files, tmp_path, sig):
+    map_path, scen_path = files
+    log = tmp_path / "sim.log"
+    with node_process(["sim", "--map", str(map_path), "--scen", str(scen_path), "--agents",
+                       str(AGENTS), "--domain-id", str(free_domain_id())], log) as sim:
+        wait_for_text(log, "waiting for actions", sim)
+        assert stop(sim, sig) == 0, log.read_text()
+    assert "stopped after" in log.read_text()
+
+
+def test_controller_node__stops_on_signal_while_waiting(tmp_path):
+    log = tmp_path / "controller.log"
+    with node_process(["controller", "--out", str(tmp_path / "out"), "--domain-id",
+                       str(free_domain_id()), "--log-level", "DEBUG"], log) as ctl:
+        wait_for_text(log, "waiting for a planner node", ctl)
+        assert stop(ctl, signal.SIGTERM) == 130, log.read_text()

@@ -247,7 +247,11 @@ def run_controller(args: argparse.Namespace) -> int:
             policy = ExpertPolicy(remote, replan=args.replan, time_limit=args.time_limit,
                                   switch=args.switch, name="ros2")
             env.policy = policy
+            log.info("waiting for a planner node and the simulation on domain %d",
+                     args.domain_id)
             if not client.wait_for_planner(args.wait_for_planner):
+                if node.stop.is_set():
+                    raise KeyboardInterrupt
                 raise MessageError(f"expected a planner node on {m.INSTANCE_INFO} (domain "
                                    f"{args.domain_id}), found none after "
                                    f"{args.wait_for_planner:g} s")
