@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import signal
 import statistics
 import subprocess
 import sys
@@ -96,6 +97,8 @@ def main() -> int:
     p.add_argument("--planner", default="pbs")
     p.add_argument("--repeat", type=int, default=3, help="timed sends per instance")
     args = p.parse_args()
+    # SIGTERM runs the finally blocks below, which stop the node processes
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
 
     print(f"episode instances: {args.map}, {args.scen}, {args.agents} robots "
           f"(buckets 0-{(args.agents + 9) // 10 - 1}), {args.planner} in process ...", flush=True)

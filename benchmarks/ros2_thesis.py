@@ -20,6 +20,7 @@ import argparse
 import json
 import math
 import os
+import signal
 import subprocess
 import sys
 import tempfile
@@ -91,6 +92,8 @@ def main() -> int:
     p.add_argument("--max-cycles", type=int, default=512)
     p.add_argument("--json", type=Path, default=None, help="also write the rows here")
     args = p.parse_args()
+    # SIGTERM runs the finally blocks below, which stop the node processes
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     scens = [s for s in args.scen.split(",") if s]
     counts = [int(a) for a in args.agents.split(",") if a]
 

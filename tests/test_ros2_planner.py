@@ -191,3 +191,19 @@ def test_planner_node__stops_cleanly_on_signal(tmp_path, sig):
         wait_for_text(log, "waiting for instances", proc)
         assert stop(proc, sig) == 0, log.read_text()
         assert "stopped after 0 answer(s)" in log.read_text()
+
+
+def test_client__resends_until_a_late_planner_answers(tmp_path):
+    """The first send reaches no one (the planner process is still starting); the re-sends do."""
+    domain = free_domain_id()
+    node = Node("test_client", domain_id=domain)
+    try:
+        client = PlannerClient(node, resend_after_s=1.0, give_up_after_s=120.0)
+        inst = generate_instance(GRID, 4, kind="random", seed=11)
+        log = tmp_path / "planner.log"
+        with node_process(["planner", "--domain-id", str(domain), "--no-warmup"], log):
+            exchange = client.request(default_instance_message(inst, client.next_id(), 0))
+        assert exchange.solution is not None and exchange.solution.paths, log.read_text()
+        assert exchange.sends >= 2
+    finally:
+        node.close()
