@@ -171,9 +171,8 @@ class EpisodeBagRecorder:
         agents = list(base.possible_agents)
         positions = self._state[0] if self._state is not None else base.positions
         for i, agent in enumerate(agents):
-            cells = np.array([positions[i]], dtype=np.int64)
-            if plan is not None and plan.shape[0] == len(agents):
-                cells = np.concatenate([cells, plan[i]])
+            row = plan[i] if plan is not None and plan.shape[0] == len(agents) else None
+            cells = convert.planned_path(int(positions[i]), row)
             robot = robots[i]
             self._write(m.robot_action_topic(i), convert.action_message(
                 id=CYCLE, step=t, robot_id=i, action=int(self.policy.last_actions.get(agent, 0)),

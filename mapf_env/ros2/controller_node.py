@@ -32,7 +32,6 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
-from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.errors import MapfEnvError, MessageError
 from mapf_env.ros2 import convert
 from mapf_env.ros2 import messages as m
@@ -217,18 +216,13 @@ class RemoteEnv:
         msgs = []
         for i, agent in enumerate(self.possible_agents):
             robot = self.robots[i]
-            cells = np.array([inst.starts[i]], dtype=np.int64)
-            if plan is not None and plan.shape[0] == len(self.possible_agents):
-                cells = np.concatenate([cells, _strip_goal_waits(plan[i])])
+            row = plan[i] if plan is not None and plan.shape[0] == len(self.robots) else None
+            cells = convert.planned_path(int(inst.starts[i]), row)
             msgs.append(convert.action_message(
                 id=self.cycle, step=self.sim_step, robot_id=int(robot.robot_id),
                 action=int(actions.get(agent, 0)), heading=float(robot.position.theta),
                 path=cells, width=self.grid.width))
         return msgs
-
-
-def _strip_goal_waits(row: np.ndarray) -> np.ndarray:
-    return strip_trailing_waits(row).astype(np.int64)
 
 
 def run_controller(args: argparse.Namespace) -> int:

@@ -30,6 +30,7 @@ import numpy as np
 
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
+from mapf_env.core.paths import strip_trailing_waits
 from mapf_env.errors import InstanceError, MessageError
 from mapf_env.planners.base import PlannerStats, PlanResult
 from mapf_env.ros2 import messages as m
@@ -282,6 +283,15 @@ def action_message(*, id: int, step: int, robot_id: int, action: int, heading: f
                          move_y=int(my), rotate=float(rotate),
                          path=m.PathInfo(step=int(step), robot_id=int(robot_id),
                                          path=positions_of_cells(width, path)))
+
+
+def planned_path(current: int, plan_row: np.ndarray | None) -> np.ndarray:
+    """A robot's planned cells for ``RobotAction.path``: its current cell, then the plan's cells
+    from the next step on, without the waits at the goal that pad the plan."""
+    cells = np.array([int(current)], dtype=np.int64)
+    if plan_row is None or len(plan_row) == 0:
+        return cells
+    return np.concatenate([cells, strip_trailing_waits(plan_row).astype(np.int64)])
 
 
 def action_of_move(move_x: int, move_y: int) -> int:
