@@ -150,3 +150,24 @@ def test_cli_bench_sweep(tmp_path, capsys):
                  "--no-progress"]) == 0
     out = capsys.readouterr().out
     assert "sweep cli: 1 cells, 1 new" in out and "failed" in out
+
+
+def test_thesis_as_a_sweep_records_what_evaluate_recorded(data_dir, tmp_path):
+    from mapf_env.evaluation import evaluate
+    from mapf_env.evaluation.thesis import run_thesis
+    from mapf_env.policies import make_policy
+
+    scens = [str(data_dir / "scen-even" / f"warehouse-10-20-10-2-1-even-{k}.scen")
+             for k in (1, 2)]
+    ours = run_thesis(scenarios=scens, agent_counts=[10, 5], planners=["pbs", "pp"],
+                      time_limit=10.0, max_cycles=128, warmup=False, progress=False,
+                      out=tmp_path / "t")
+    theirs = evaluate("warehouse-10-20-10-2-1", scens, agent_counts=[5, 10],
+                      policies=[make_policy(p, time_limit=10.0) for p in ("pbs", "pp")],
+                      selection="buckets", max_cycles=128, max_planner_failures=1,
+                      skip_larger_after_failure=True, progress=False)
+    timing = {"wall_time_s", "action_time_s", "planner_time_s", "env_step_time_s", "steps"}
+    assert [{k: v for k, v in r.to_dict().items() if k not in timing} for r in ours] == \
+           [{k: v for k, v in r.to_dict().items() if k not in timing} for r in theirs]
+    assert {p.name for p in (tmp_path / "t").iterdir()} >= {
+        "thesis.csv", "thesis.json", "table.txt", "table.md", "sweep.csv"}
