@@ -106,16 +106,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from mapf_env.maps.scenarios import generate
     from mapf_env.policies import make_policy
 
-    grid = warehouse(args.warehouse)
-    scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    write_map(grid, out / f"{grid.name}.map")
-    write_scenario(scen, out / f"{scen.name}.scen")
-    print(f"map {grid.name} ({grid.height}x{grid.width}, {grid.num_free_cells} free cells), "
-          f"scenario {scen.name} ({args.agents} robots, {args.kind}, seed {args.seed})")
-    with compiling_notice():   # a fresh install compiles here: say so, and keep saying it
-        warm_up(args.planners, grid, scen)   # numba compilation / cache loading stays out of the timings
+    # a fresh install compiles here (the scenario generator's kernels, then the planners'): say
+    # so, and keep saying it
+    with compiling_notice():
+        grid = warehouse(args.warehouse)
+        scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
+        out: Path = args.out
+        out.mkdir(parents=True, exist_ok=True)
+        write_map(grid, out / f"{grid.name}.map")
+        write_scenario(scen, out / f"{scen.name}.scen")
+        print(f"map {grid.name} ({grid.height}x{grid.width}, {grid.num_free_cells} free cells), "
+              f"scenario {scen.name} ({args.agents} robots, {args.kind}, seed {args.seed})",
+              flush=True)
+        warm_up(args.planners, grid, scen)   # compilation / cache loading stays out of timings
     env = mapf_env.parallel_env(grid, scen, num_agents=args.agents, max_cycles=args.max_cycles)
     records = []
     try:
