@@ -131,10 +131,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                            selection="first-n", progress=bar))
     finally:
         env.close()
-    print(episode_table(records))
-    save_records(records, out, stem="episodes")
-    charts = _write_charts(records, out)
-    charts += _summary_chart(records, out)
+    print(episode_table(records), flush=True)
+    print("writing records and charts ...", flush=True)
+    with compiling_notice(cold=False, label="writing charts"):   # matplotlib: seconds
+        save_records(records, out, stem="episodes")
+        charts = _write_charts(records, out)
+        charts += _summary_chart(records, out)
     print(f"records and charts written to {out.resolve()}: "
           + ", ".join(p.name for p in charts))
     return 0
