@@ -39,7 +39,7 @@ from pettingzoo.utils import parallel_to_aec
 import mapf_env
 from mapf_env.envs import MAPFParallelEnv
 from mapf_env.envs.aec import pettingzoo_aec_env
-from mapf_env.scenarios import generate
+from mapf_env.maps.scenarios import generate
 
 
 def _kwargs(num_agents: int) -> dict:

@@ -18,10 +18,9 @@ import numpy as np
 import torch
 
 import mapf_env
-from mapf_env import scenarios
 from mapf_env.envs.dense import DENSE_CHANNELS
 from mapf_env.evaluation import run_episode
-from mapf_env.maps import resolve_map
+from mapf_env.maps import resolve_map, scenarios
 from mapf_env.policies.learned import LearnedPolicy
 from mapf_env.policies.shield import ShieldedPolicy
 from mapf_env.rl.dense_imitation import DenseDataset, ScorerNet, fit
