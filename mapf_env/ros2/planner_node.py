@@ -24,9 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import time
 from collections import OrderedDict
-from typing import Any
 
 from mapf_env.errors import MessageError
 from mapf_env.planners.base import PlanResult, make_planner
@@ -48,15 +46,20 @@ class PlannerNode:
         seed: passed to every planner call.
         domain_id, interface: see :class:`~mapf_env.ros2.dds.Node`.
         warmup: compile the planner before joining the domain, so that a controller that
-            discovers the node is answered at once (:func:`warm_up`).
+            discovers the node is answered at once
+            (:func:`mapf_env.evaluation.warmup.warm_up`).
     """
 
     def __init__(self, planner: str = "pbs", *, time_limit: float = 60.0, seed: int | None = None,
                  domain_id: int = 0, interface: str | None = None, warmup: bool = False) -> None:
         name, options = parse_planner_spec(planner)
         self.planner = make_planner(name, **options)
-        if warmup:
-            warm_up(self.planner)
+        if warmup:   # the package's one warm-up, on its tiny map
+            from mapf_env.evaluation.warmup import warm_up
+            from mapf_env.policies import ExpertPolicy
+
+            warm_up([ExpertPolicy(self.planner, time_limit=10.0)], num_agents=2,
+                    step_agents=None, max_cycles=16)
         self.algorithm = str(getattr(self.planner, "name", name))
         self.time_limit = float(time_limit)
         self.seed = seed
@@ -129,17 +132,3 @@ class PlannerNode:
 
     def close(self) -> None:
         self.node.close()
-
-
-def warm_up(planner: Any, time_limit: float = 10.0) -> None:
-    """Compile the planner's numba kernels before serving (the first call would otherwise carry
-    the compilation in its runtime)."""
-    import numpy as np
-
-    from mapf_env.core.grid import GridMap
-    from mapf_env.core.instance import Instance
-
-    grid = GridMap.from_ascii("....\n.@@.\n....")
-    start = time.perf_counter()
-    planner.solve(Instance(grid, np.array([0, 3]), np.array([11, 8])), time_limit=time_limit)
-    log.debug("warm-up took %.2f s", time.perf_counter() - start)
