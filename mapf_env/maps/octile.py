@@ -30,6 +30,8 @@ OCTILE_MOVES = np.array(
 )
 OCTILE_COSTS = np.array([1.0, 1.0, 1.0, 1.0, SQRT2, SQRT2, SQRT2, SQRT2])
 
+_TIE = 1e-13
+
 #: Distance of cells that cannot be reached (and of blocked cells) in octile tables.
 OCTILE_UNREACHABLE = np.inf
 
@@ -131,8 +133,10 @@ def astar_one(neighbors8: np.ndarray, costs: np.ndarray, width: int, s: int, t: 
                 if tag[nxt] != query or cand < g[nxt]:
                     tag[nxt] = query
                     g[nxt] = cand
-                    size = heap_push(keys, items, size, cand + _octile_heuristic(nxt, t, width),
-                                      nxt)
+                    hn = _octile_heuristic(nxt, t, width)
+                    # ties on f go to the node nearer the goal (a 1e-13 * h nudge, far below
+                    # the 1e-9 stale tolerance and the smallest difference of two path costs)
+                    size = heap_push(keys, items, size, cand + hn + _TIE * hn, nxt)
     return np.inf
 
 
