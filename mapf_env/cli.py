@@ -198,13 +198,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 
 
 def _animation_writer(kind: str) -> Any:
-    try:
-        from mapf_env.render import save_animation
-        from mapf_env.render.animation import AnimationDependencyError, find_ffmpeg
-    except ImportError as exc:
-        raise MapfEnvError(
-            "--render requires the render module (mapf_env.render.save_animation) and the viz "
-            f"extra (pip install 'mapf_env[viz]'), which are not available here ({exc})") from exc
+    # matplotlib and pygame load on use: a missing viz extra is reported by save_animation
+    from mapf_env.render import save_animation
+    from mapf_env.render.animation import AnimationDependencyError, find_ffmpeg
+
     if kind == "mp4":   # before the episode, not after it
         try:
             find_ffmpeg()

@@ -165,19 +165,14 @@ def test_cli__render_gif(tmp_path, capsys):
     out = tmp_path / "gif"
     code = main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--buckets", "0",
                  "--policy", "pbs", "--render", "gif", "--out", str(out), "--no-progress"])
-    try:
-        from mapf_env.render import save_animation  # noqa: F401
-    except ImportError:
-        assert code == 2 and "render module" in capsys.readouterr().err
-    else:
-        assert code == 0 and (out / "episode.gif").stat().st_size > 0
-        from PIL import Image
+    assert code == 0 and (out / "episode.gif").stat().st_size > 0
+    from PIL import Image
 
-        steps = read_json(out / "episode.json")[0].num_steps
-        with Image.open(out / "episode.gif") as gif:
-            frames = gif.n_frames
-        # in-between frames: several per env step, not one frame per step
-        assert steps >= 1 and frames > 2 * steps + 1
+    steps = read_json(out / "episode.json")[0].num_steps
+    with Image.open(out / "episode.gif") as gif:
+        frames = gif.n_frames
+    # in-between frames: several per env step, not one frame per step
+    assert steps >= 1 and frames > 2 * steps + 1
 
 
 def test_cli__render_mp4_without_ffmpeg_fails_before_the_episode(monkeypatch, tmp_path, capsys):

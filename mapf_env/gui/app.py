@@ -54,10 +54,8 @@ def _resolve(spec: str, suffix: str) -> str:
 
     if Path(spec).is_file():
         return spec
-    try:
-        from mapf_env.datasets import find_file
-    except ImportError:  # pragma: no cover
-        return spec
+    from mapf_env.datasets import find_file
+
     found = find_file(spec if spec.endswith(suffix) else spec + suffix)
     return str(found) if found is not None else spec
 
