@@ -18,6 +18,8 @@ Examples::
     python benchmarks/planners.py --planner pbs --planner pp --opt pp:order=shortest_first \\
         --scen even-1..5 --selection both --csv results.csv
     python benchmarks/planners.py --planner cbs --agents 10,30 --time-limit 60
+    python benchmarks/planners.py --planner eecbs --opt eecbs:suboptimality=1.2 \
+        --agents 100,200,300,400 --cpp-eecbs /work/ext/EECBS/eecbs
 
 Data: ``--data``, else ``$MAPF_ENV_DATA``, else ``../shared/movingai`` next to the repository.
 """
@@ -51,7 +53,10 @@ from mapf_env.planners.validate import sum_of_costs  # noqa: E402
 # warehouse-10-20-10-2-1 even-1..5, 60 s limit (issue 3).
 CPP_PBS_MEDIAN_S = {10: 0.0014, 30: 0.0079, 50: 0.021, 100: 0.13}
 CPP_CBSH2_MEDIAN_S = {10: 0.001, 30: 0.013, 50: 0.057, 100: 0.75}
-CPP_REFERENCE = {"pbs": ("C++ PBS", CPP_PBS_MEDIAN_S), "cbs": ("C++ CBSH2-RTC", CPP_CBSH2_MEDIAN_S)}
+# EECBS w = 1.2 (issue 12; N = 400: 4/5 solved, the median over the five with a timeout)
+CPP_EECBS_MEDIAN_S = {100: 0.113, 200: 0.516, 300: 1.97, 400: 7.53}
+CPP_REFERENCE = {"pbs": ("C++ PBS", CPP_PBS_MEDIAN_S), "cbs": ("C++ CBSH2-RTC", CPP_CBSH2_MEDIAN_S),
+                 "eecbs": ("C++ EECBS", CPP_EECBS_MEDIAN_S)}
 # Optimal SOC (CBSH2-RTC), standard selection: (scenario tag, N) -> SOC.
 OPTIMAL_SOC = {("even-1", 10): 869, ("even-1", 30): 2658, ("even-1", 50): 4822,
                ("even-1", 100): 9782, ("even-2", 50): 4912, ("even-3", 50): 4146,
@@ -60,7 +65,7 @@ REFERENCE_MAP = "warehouse-10-20-10-2-1"
 
 FIELDS = ["map", "scenario", "selection", "agents", "planner", "status", "runtime_s", "soc",
           "makespan", "hl_generated", "hl_expanded", "ll_generated", "ll_expanded", "ll_calls",
-          "valid", "optimal_soc", "soc_gap_pct"]
+          "valid", "optimal_soc", "soc_gap_pct", "lower_bound"]
 
 
 @dataclass
@@ -82,6 +87,7 @@ class Row:
     valid: str
     optimal_soc: int | None
     soc_gap_pct: float | None
+    lower_bound: int = -1  # the bound a planner proved (EECBS: SOC <= w x this)
 
     def as_dict(self) -> dict:
         return {name: getattr(self, name) for name in FIELDS}
@@ -113,6 +119,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
                              "(robust timing on a shared machine); default 1")
     parser.add_argument("--csv", default=None, help="write all rows to this CSV file")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    parser.add_argument("--cpp-eecbs", default=None, metavar="BINARY",
+                        help="also run the authors' EECBS binary (built outside the repository) "
+                             "on every instance of planner eecbs, same limit and w, rows "
+                             "'eecbs-c++'")
     args = parser.parse_args(argv)
     args.planner = args.planner or ["pbs"]
     unknown = [p for p in args.planner if p.lower() not in available_planners()]
@@ -232,7 +242,32 @@ def run_one(planner, name: str, instance: Instance, *, map_name: str, tag: str, 
     return Row(map_name, tag, selection, instance.num_agents, name, result.status,
                stats.runtime_s, stats.sum_of_costs, stats.makespan, stats.hl_generated,
                stats.hl_expanded, stats.ll_generated, stats.ll_expanded, stats.ll_calls, valid,
-               optimal, gap)
+               optimal, gap, stats.lower_bound)
+
+
+def run_cpp_eecbs(binary: str, map_path: Path, scen_path: Path, instance: Instance, *,
+                  w: float, time_limit: float, tag: str, map_name: str) -> Row:
+    """The authors' EECBS on the first N rows of the same file (its CSV output: runtime,
+    HL expanded/generated, LL expanded/generated, solution cost, min f value); its paths are
+    not read back, so ``valid`` is ``-``."""
+    import subprocess
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "stats.csv"
+        cmd = [binary, "-m", str(map_path), "-a", str(scen_path), "-k", str(instance.num_agents),
+               "-t", str(time_limit), "--suboptimality", str(w), "-o", str(out), "-s", "0"]
+        started = time.perf_counter()
+        try:  # it checks its cutoff between CT nodes only: a long low-level search overruns
+            subprocess.run(cmd, check=True, capture_output=True, timeout=time_limit + 30)
+            values = out.read_text().splitlines()[-1].split(",")
+        except subprocess.TimeoutExpired:
+            values = [str(time.perf_counter() - started), "0", "0", "0", "0", "-1", "-1"]
+    runtime, hl_exp, hl_gen, ll_exp, ll_gen, soc, lb = (float(v) for v in values[:7])
+    solved = soc >= 0 and runtime < time_limit
+    return Row(map_name, tag, "first-n", instance.num_agents, "eecbs-c++",
+               "solved" if solved else "timeout", runtime, int(soc) if solved else -1, -1,
+               int(hl_gen), int(hl_exp), int(ll_gen), int(ll_exp), 0, "-", None, None, int(lb))
 
 
 class Progress:
@@ -269,14 +304,15 @@ class Progress:
 def print_rows(rows: list[Row]) -> None:
     header = (f"{'scenario':<10} {'selection':<9} {'N':>4} {'planner':<8} {'status':<10} "
               f"{'runtime_s':>10} {'SOC':>7} {'mksp':>5} {'HL gen':>7} {'HL exp':>7} "
-              f"{'LL gen':>9} {'LL exp':>9} {'gap%':>6} valid")
+              f"{'LL gen':>9} {'LL exp':>9} {'gap%':>6} {'bound':>7} valid")
     print(header)
     print("-" * len(header))
     for r in rows:
         gap = "" if r.soc_gap_pct is None else f"{r.soc_gap_pct:.2f}"
         print(f"{r.scenario:<10} {r.selection:<9} {r.agents:>4} {r.planner:<8} {r.status:<10} "
               f"{r.runtime_s:>10.4f} {r.soc:>7} {r.makespan:>5} {r.hl_generated:>7} "
-              f"{r.hl_expanded:>7} {r.ll_generated:>9} {r.ll_expanded:>9} {gap:>6} {r.valid}")
+              f"{r.hl_expanded:>7} {r.ll_generated:>9} {r.ll_expanded:>9} {gap:>6} "
+              f"{r.lower_bound:>7} {r.valid}")
 
 
 def print_summary(rows: list[Row], map_name: str) -> None:
@@ -321,8 +357,8 @@ def main(argv: list[str] | None = None) -> int:
     if not map_path.is_file():
         raise SystemExit(f"expected map file {map_path}, found none")
     grid = load_map(map_path)
-    scenarios = [(tag, load_scenario(path))
-                 for tag, path in scenario_files(folder, args.map, args.scen)]
+    scen_paths = dict(scenario_files(folder, args.map, args.scen))
+    scenarios = [(tag, load_scenario(path)) for tag, path in scen_paths.items()]
     selections = ["first-n", "buckets"] if args.selection == "both" else [args.selection]
     planners = {name: make_planner(name, **args.options[name]) for name in args.planner}
 
@@ -355,6 +391,10 @@ def main(argv: list[str] | None = None) -> int:
                       0, 0, 0, 0, 0, f"ERROR: {type(err).__name__}: {err}", None, None)
         rows.append(row)
         progress.finish(label, f"{row.status} in {row.runtime_s:.3f} s")
+        if args.cpp_eecbs and name == "eecbs" and selection == "first-n":
+            w = float(args.options[name].get("suboptimality", 1.2))
+            rows.append(run_cpp_eecbs(args.cpp_eecbs, map_path, scen_paths[tag], instance, w=w,
+                                      time_limit=args.time_limit, tag=tag, map_name=args.map))
     progress.close()
 
     print_rows(rows)

@@ -24,6 +24,7 @@ from mapf_env.planners.base import (
 )
 
 register_planner("cbs", "mapf_env.planners.cbs:CBS")
+register_planner("eecbs", "mapf_env.planners.cbs.eecbs:EECBS")
 register_planner("pbs", "mapf_env.planners.pbs:PBS")
 register_planner("pp", "mapf_env.planners.pp:PrioritizedPlanner")
 register_planner("pibt", "mapf_env.planners.pibt_planner:PIBTPlanner")
@@ -33,6 +34,7 @@ register_planner("rhcr", "mapf_env.planners.rhcr:RHCR")
 # Heavy modules (numba kernels) load on first use.
 _LAZY = {
     "CBS": "mapf_env.planners.cbs",
+    "EECBS": "mapf_env.planners.cbs.eecbs",
     "PBS": "mapf_env.planners.pbs",
     "PrioritizedPlanner": "mapf_env.planners.pp",
     "PIBTPlanner": "mapf_env.planners.pibt_planner",
@@ -50,6 +52,7 @@ def __getattr__(name: str) -> Any:
 
 __all__ = [
     "CBS",
+    "EECBS",
     "LaCAM",
     "PBS",
     "PIBTPlanner",

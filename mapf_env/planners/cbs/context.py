@@ -109,8 +109,9 @@ class SearchContext:
         self.counts: dict[str, int] = {
             "bypass": 0, "cardinal": 0, "semi_cardinal": 0, "non_cardinal": 0, "target": 0,
             "corridor": 0, "corridor_target": 0, "rectangle": 0, "reinserted": 0}
-        #: the low-level planner: ``(agent, rows, table) -> (path, lower bound) | None``
-        self.low_level: Callable[[int, np.ndarray, OccupancyTable],
+        #: the low-level planner: ``(agent, rows, table, lower) -> (path, lower bound) | None``,
+        #: where ``lower`` is a lower bound on the agent's cost known already (the parent's)
+        self.low_level: Callable[[int, np.ndarray, OccupancyTable, int],
                                  tuple[np.ndarray, int] | None] = self.plan_optimal
 
     def next_serial(self) -> int:
@@ -124,11 +125,11 @@ class SearchContext:
         return NodeView(node, self.num_agents, self.num_cells)
 
     # -- low level ----------------------------------------------------------------------------
-    def plan_optimal(self, agent: int, rows: np.ndarray,
-                     table: OccupancyTable) -> tuple[np.ndarray, int] | None:
+    def plan_optimal(self, agent: int, rows: np.ndarray, table: OccupancyTable,
+                     lower: int = 0) -> tuple[np.ndarray, int] | None:
         """A shortest path under ``rows`` (ties towards fewer collisions with ``table``) and
-        its cost as the lower bound; None if there is none. Raises :class:`SearchTimeout` or
-        :class:`SearchNodeLimit`."""
+        its cost as the lower bound; None if there is none (``lower`` is not needed). Raises
+        :class:`SearchTimeout` or :class:`SearchNodeLimit`."""
         t0 = time.perf_counter()
         result = self.ll.plan(agent, rows, table, self.deadline)
         self.phase["low_level"] += time.perf_counter() - t0

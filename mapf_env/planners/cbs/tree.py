@@ -40,7 +40,7 @@ def make_root(ctx: SearchContext, root_paths: list[np.ndarray] | None = None) ->
             continue
         rows = ctx.base_rows[a] if ctx.base_rows is not None else np.zeros((0, 5), np.int64)
         table = OccupancyTable.from_paths(paths, ctx.num_cells)
-        found = ctx.low_level(a, rows, table)
+        found = ctx.low_level(a, rows, table, 0)
         if found is None:
             return None
         paths[a], lower[a] = found
@@ -78,7 +78,7 @@ def make_child(ctx: SearchContext, parent: CTNode, view: NodeView,
     ctx.stats.hl_generated += 1
     lower = view.lower
     for a in replan:
-        found = ctx.low_level(a, ctx.agent_rows(child, a), view.table)
+        found = ctx.low_level(a, ctx.agent_rows(child, a), view.table, int(lower[a]))
         if found is None:
             return None
         path, lb = found
