@@ -284,22 +284,25 @@ class FocalSpaceTimeAStar(SpaceTimeAStar):
         instance: the instance.
         suboptimality: ``w >= 1``; every returned path costs at most ``w`` times its lower bound.
         conflict_budget: expansions during which FOCAL prefers fewer collisions; after that it
-            prefers smaller ``f`` (then fewer collisions, then deeper nodes). Where a collision
+            prefers smaller ``f`` (then fewer collisions, then deeper nodes); None (the
+            default): always collisions first, as in the authors' EECBS. Where a collision
             cannot be avoided within the bound, the collision-first order sweeps the whole
             collision-free part of the bounded space-time region first (measured on the
             warehouse map, 200 agents planned in turn: 681k expansions in all, the worst agent
-            69k, the median 192; with the budget 206k, the worst 5k). The bound holds in either
-            order. (A deep-first order after the budget, as the optimal search uses, measured
-            worse here: 2.4M instead of 0.88M low-level expansions for EECBS on even-1, N = 200.)
+            69k, the median 192; with a budget of 4096, 206k and the worst 5k). But children
+            with more collisions cost EECBS more CT nodes than the sweeps cost it: on even-1 and
+            even-5 at N = 200 and 300 no budget was faster in three of four runs and solved
+            even-5 N = 300 (12 s), which a budget of 4096 did not in 60 s. The bound holds in
+            either order.
         chunk, max_nodes: as for :class:`~mapf_env.planners.astar.SpaceTimeAStar`.
     """
 
     def __init__(self, instance: Instance, suboptimality: float, *,
-                 conflict_budget: int = 4096, chunk: int = 1 << 12,
+                 conflict_budget: int | None = None, chunk: int = 1 << 12,
                  max_nodes: int = 1 << 23) -> None:
         super().__init__(instance, chunk=chunk, max_nodes=max_nodes)
         self.w = float(suboptimality)
-        self.conflict_budget = int(conflict_budget)
+        self.conflict_budget = (1 << 62) if conflict_budget is None else int(conflict_budget)
         self._fnodes = np.empty((1 << 12, _FIELDS), dtype=np.int32)
         # FOCAL's keys and items, the chain through the f buckets: one entry per node
         self._heaps: list[np.ndarray] = [np.empty(1 << 12, dtype=np.int64),

@@ -84,7 +84,7 @@ class EECBSSearch:
     """One EECBS call (module docstring)."""
 
     def __init__(self, options: SearchOptions, w: float, instance: Instance, deadline: Deadline,
-                 stats: PlannerStats, conflict_budget: int = 4096) -> None:
+                 stats: PlannerStats, conflict_budget: int | None = None) -> None:
         self.options = options
         self.w = float(w)
         ctx = self.ctx = SearchContext(instance, options, deadline, stats)
@@ -290,7 +290,8 @@ class EECBS:
         max_nodes: limit on generated CT nodes (status ``"node_limit"``).
         feasibility_states: as for CBS.
         conflict_budget: low-level expansions that prefer fewer collisions before FOCAL is
-            ordered by ``f`` (:class:`~mapf_env.planners.focal.FocalSpaceTimeAStar`).
+            ordered by ``f``; None (the default): never
+            (:class:`~mapf_env.planners.focal.FocalSpaceTimeAStar`).
     """
 
     name = "eecbs"
@@ -298,14 +299,14 @@ class EECBS:
     def __init__(self, *, suboptimality: float = 1.2, prioritize_conflicts: bool = True,
                  bypass: bool = True, reasoning: Any = "all", disjoint_splitting: bool = False,
                  max_nodes: int = 1_000_000, feasibility_states: int = 1 << 20,
-                 conflict_budget: int = 4096) -> None:
+                 conflict_budget: int | None = None) -> None:
         w = float(suboptimality)
         if not (w >= 1.0 and math.isfinite(w)):
             raise PlannerError(f"expected suboptimality >= 1, found {suboptimality!r}")
         if int(max_nodes) < 1:
             raise PlannerError(f"expected max_nodes >= 1, found {max_nodes}")
         self.suboptimality = w
-        self.conflict_budget = int(conflict_budget)
+        self.conflict_budget = None if conflict_budget is None else int(conflict_budget)
         self.config = SearchOptions(
             heuristic="none", prioritize_conflicts=bool(prioritize_conflicts), bypass=bool(bypass),
             reasoning=parse_reasoning(reasoning), disjoint_splitting=bool(disjoint_splitting),
