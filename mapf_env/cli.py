@@ -66,7 +66,10 @@ def _write_charts(records: list, out: Path) -> list[Path]:
     from mapf_env.evaluation import plots
 
     written = plots.write_thesis_charts(records, out)
-    return list(written.values())
+    charts = list(written.values())
+    if any(r.task_mode == "lifelong" or any(c > 1 for c in r.goals_reached) for r in records):
+        charts += list(plots.write_lifelong_charts(records, out).values())
+    return charts
 
 
 # ---------------------------------------------------------------------------------------------
@@ -94,6 +97,7 @@ def _configure_demo(p: argparse.ArgumentParser) -> None:
 def cmd_demo(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
     from mapf_env.evaluation.warmup import warm_up
@@ -110,7 +114,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
     write_scenario(scen, out / f"{scen.name}.scen")
     print(f"map {grid.name} ({grid.height}x{grid.width}, {grid.num_free_cells} free cells), "
           f"scenario {scen.name} ({args.agents} robots, {args.kind}, seed {args.seed})")
-    warm_up(args.planners, grid, scen)   # numba compilation / cache loading stays out of the timings
+    with compiling_notice():   # a fresh install compiles here: say so, and keep saying it
+        warm_up(args.planners, grid, scen)   # numba compilation / cache loading stays out of the timings
     env = mapf_env.parallel_env(grid, scen, num_agents=args.agents, max_cycles=args.max_cycles)
     records = []
     try:
@@ -126,16 +131,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     print(episode_table(records))
     save_records(records, out, stem="episodes")
     charts = _write_charts(records, out)
-    charts.append(_summary_chart(records, out))
+    charts += _summary_chart(records, out)
     print(f"records and charts written to {out.resolve()}: "
           + ", ".join(p.name for p in charts))
     return 0
 
 
-def _summary_chart(records: list, out: Path) -> Path:
+def _summary_chart(records: list, out: Path) -> list[Path]:
+    """The over-agent-counts chart, when the records span more than one count."""
     from mapf_env.evaluation import plots
 
-    return plots.plot_summary(records, out / "summary.png")
+    if not plots.summary_worth_drawing(records):
+        return []
+    return [plots.plot_summary(records, out / "summary.png")]
 
 
 # ---------------------------------------------------------------------------------------------
@@ -205,6 +213,7 @@ def _animation_writer(kind: str) -> Any:
 def cmd_run(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
     from mapf_env.evaluation.warmup import warm_up
@@ -215,7 +224,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                          switch=args.switch, seed=args.seed)
     if isinstance(policy, ExpertPolicy) and not args.no_warmup:
         # numba compilation / cache loading stays out of the recorded runtimes (as in demo)
-        warm_up([args.policy], args.map, args.scen)
+        with compiling_notice():
+            warm_up([args.policy], args.map, args.scen)
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on
@@ -254,6 +264,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     charts = _write_charts([record], out)
     if save_animation is not None:
         animation = out / f"episode.{args.render}"
+        # a long episode takes a while to encode (about 25 ms a frame): say so first
+        print(f"writing {animation.name} ({record.num_steps} steps)...", flush=True)
         save_animation(trajectory_log, animation)
         charts.append(animation)
     print(f"records and charts written to {out.resolve()}: " + ", ".join(p.name for p in charts))
@@ -291,6 +303,13 @@ def _configure_bench_thesis(p: argparse.ArgumentParser) -> None:
                    help="skip the untimed warm-up run (numba compilation)")
     p.add_argument("--out", type=Path, default=Path("mapf_env_thesis"),
                    help="folder for records, tables and charts (default: ./mapf_env_thesis)")
+    p.add_argument("--workers", type=int, default=0,
+                   help="worker processes for the runs (default 0: this process; a sweep, "
+                        "see `bench sweep`)")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS|local",
+                   help="run the runs on Ray (see `bench sweep --help`)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in --out (its sweep.csv)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
@@ -305,7 +324,8 @@ def cmd_bench_thesis(args: argparse.Namespace) -> int:
                          max_planner_failures=None if args.keep_going else 1,
                          skip_larger_after_failure=not args.keep_going,
                          warmup=not args.no_warmup, progress=not args.no_progress,
-                         step_progress=not args.no_progress, out=args.out)
+                         step_progress=not args.no_progress, out=args.out,
+                         workers=args.workers, ray=args.ray, resume=args.resume)
     print(f"thesis experiment: {args.map}, {len(args.scen)} scenario(s), protocol "
           f"{args.protocol}, replan {args.replan}, switch {args.switch}, "
           f"{args.time_limit:g} s per call "
@@ -351,6 +371,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "table next to ours and writes the charts.")
     _configure_bench_thesis(thesis)
     thesis.set_defaults(func=cmd_bench_thesis)
+    from mapf_env.evaluation.sweep_cli import add_subparser as add_sweep_subparser
+
+    add_sweep_subparser(bench_sub)
 
     add_datasets_subparser(sub)
     add_train_subparser(sub)

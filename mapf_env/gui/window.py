@@ -27,7 +27,7 @@ from mapf_env.gui.controls import HELP_TEXT, MODEL_CHOICE, PATH_MODES, ControlsP
 from mapf_env.gui.grid_view import GridView
 from mapf_env.gui.panels import ChartsPanel, RobotTable
 from mapf_env.gui.playback import RunController
-from mapf_env.gui.session import Session
+from mapf_env.gui.session import TABLE_COLUMNS, Session
 from mapf_env.gui.worker import EpisodeWorker
 
 
@@ -65,7 +65,7 @@ class MainWindow(QMainWindow):
 
         self.grid_view = GridView()
         self.setCentralWidget(self.grid_view)
-        self.grid_view.canvas.clicked.connect(self._on_canvas_click)
+        self.grid_view.canvas.clicked.connect(lambda r, c: self.select_robot(self.session.robot_at(r, c)))
         self.table = RobotTable()
         self.table.robot_selected.connect(self.select_robot)
         self.charts = ChartsPanel()
@@ -79,6 +79,7 @@ class MainWindow(QMainWindow):
         worker.stepped.connect(self.run.on_stepped)
         worker.finished.connect(self.run.on_finished)
         worker.failed.connect(self.run.on_failed)
+        worker.started.connect(self.run.on_started)
         return worker
 
     def _dock(self, title: str, widget: QWidget, area: Qt.DockWidgetArea, name: str) -> QDockWidget:
@@ -237,6 +238,12 @@ class MainWindow(QMainWindow):
             return True
         return self._setting(self.session.set_max_steps, steps)
 
+    def set_task_options(self, task_mode: str = "one_shot", goals: str | None = None,
+                         num_checkpoints: int = 1) -> bool:
+        """Checkpoint sequences for the next runs (:meth:`Session.set_task_options`)."""
+        return self._setting(lambda k: self.session.set_task_options(task_mode, goals, k),
+                             num_checkpoints)
+
     def set_speed(self, steps_per_second: float) -> None:
         self.run.set_speed(steps_per_second)
 
@@ -290,9 +297,6 @@ class MainWindow(QMainWindow):
     # =============================================================================================
     # selection and view
     # =============================================================================================
-    def _on_canvas_click(self, row: int, col: int) -> None:
-        self.select_robot(self.session.robot_at(row, col))
-
     def select_robot(self, robot: int | None) -> bool:
         """Select a robot (its goal highlighted, its table row selected); None clears."""
         if robot is not None:
@@ -308,10 +312,10 @@ class MainWindow(QMainWindow):
 
     @property
     def selected_goal(self) -> tuple[int, int] | None:
-        """``(row, col)`` of the selected robot's goal (the highlighted square)."""
+        """``(row, col)`` of the selected robot's current goal (the highlighted square)."""
         if self.selected is None or self.session.instance is None:
             return None
-        return self.session.instance.grid.coord(int(self.session.instance.goals[self.selected]))
+        return self.session.instance.grid.coord(int(self.session.goals()[self.selected]))
 
     @property
     def step(self) -> int:
@@ -341,15 +345,13 @@ class MainWindow(QMainWindow):
     def show_step(self) -> None:
         s = self.session
         self.table.set_rows(s.table_rows())
+        self.table.setColumnHidden(TABLE_COLUMNS.index("checkpoints"), not s.has_sequences)
         if self.selected is not None:
             self.table.select_robot(self.selected)
         self.update_canvas()
         self._refresh_status()
         self.charts.move_cursor(s.cursor)
         self._schedule_charts()
-
-    def show_frame(self) -> None:
-        self.update_canvas()
 
     def show_progress(self) -> None:
         self._schedule_charts()
@@ -390,7 +392,10 @@ class MainWindow(QMainWindow):
             if paths is not None and self.path_mode == "selected":
                 paths = {self.selected: paths[self.selected]} if self.selected is not None else None
         canvas.numbers = None if self.controls.numbers_check.isChecked() else False
-        canvas.set_scene(positions, s.instance.goals, headings, paths, self.selected)
+        canvas.set_scene(positions, s.goals(plan_step), headings, paths, self.selected,
+                         s.tasks[plan_step])
+
+    show_frame = update_canvas  # the controller's animation frame: the canvas only
 
     def _sync_controls(self) -> None:
         self.controls.sync(self.session, self.run.playing, self.path_mode)
@@ -439,7 +444,6 @@ class MainWindow(QMainWindow):
 
         if self.session.instance is None:
             return self.fail("expected loaded agents to export, found none")
-        kwargs.setdefault("substeps", self.run.substeps)
         kwargs.setdefault("selected", self.selected)
         kwargs.setdefault("paths", self.path_mode != "none")
         try:
