@@ -4,7 +4,7 @@ median <= 5 ms at 100 robots on warehouse-10-20-10-2-1, buckets 0-9).
 The instances are those of a real episode: the thesis's experiment run in one process with a PBS
 expert (``--scen``, buckets ``0..ceil(N/10)-1``), one instance per step. Each is then
 
-* sent to a planner node in another process (``mapf-env ros2 planner``, loopback, its own
+* sent to a planner node in another process (first pass, nothing else runs here meanwhile) (``mapf-env ros2 planner``, loopback, its own
   domain) as a ``MAPFInstance``; the time from just before encoding it to the decoded
   ``MAPFSolution`` minus the ``StatisticInfo.runtime`` the planner reports is the transport
   overhead;
@@ -96,6 +96,10 @@ def main() -> int:
     p.add_argument("--agents", type=int, default=100)
     p.add_argument("--planner", default="pbs")
     p.add_argument("--repeat", type=int, default=3, help="timed sends per instance")
+    p.add_argument("--pause-ms", type=float, default=0.0,
+                   help="sleep between requests (a controller waiting for its robots)")
+    p.add_argument("--node-log-level", default="WARNING",
+                   help="the planner node's log level (DEBUG logs its per-call split)")
     args = p.parse_args()
     # SIGTERM runs the finally blocks below, which stop the node processes
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
@@ -108,20 +112,23 @@ def main() -> int:
     domain = 200 + os.getpid() % 30   # tests use 100..199
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
     log_path = Path(os.environ.get("TMPDIR", "/tmp")) / f"ros2_latency_{domain}.log"
+    print(f"planner node log: {log_path}")
     with log_path.open("wb") as log:
         proc = subprocess.Popen([sys.executable, "-m", "mapf_env", "ros2", "planner", "--planner",
                                  args.planner, "--domain-id", str(domain), "--log-level",
-                                 "WARNING"], cwd=REPO, env=env, stdout=log,
+                                 args.node_log_level], cwd=REPO, env=env, stdout=log,
                                 stderr=subprocess.STDOUT)
     node = Node("ros2_latency", domain_id=domain)
     try:
         client = PlannerClient(node, resend_after_s=30.0, give_up_after_s=120.0)
         if not client.wait_for_planner(60.0):
             raise SystemExit("no planner node discovered")
-        local = make_planner(args.planner)
-        wire, base, runtimes, splits = [], [], [], []
+        wire, runtimes = [], []
+        # pass 1: the DDS round trips alone (this process does nothing else meanwhile)
         for k, inst in enumerate(instances):
             for rep in range(args.repeat + 1):   # rep 0 warms up
+                if args.pause_ms:
+                    time.sleep(args.pause_ms / 1e3)
                 t0 = time.perf_counter()
                 msg = default_instance_message(inst, client.next_id(), k)
                 exchange = client.request(msg)
@@ -129,14 +136,18 @@ def main() -> int:
                 assert solution is not None and solution.paths, "planner failed"
                 convert.result_of_solution(solution, inst, list(range(inst.num_agents)))
                 t1 = time.perf_counter()
+                if rep:
+                    wire.append((t1 - t0) - solution.statistics.runtime)
+                    runtimes.append(solution.statistics.runtime)
+        # pass 2: the same planner in this process (the baseline), and pass 3: the split
+        local = make_planner(args.planner)
+        base, splits = [], []
+        for inst in instances:
+            local.solve(inst, time_limit=60.0)   # warm-up
+            for _ in range(args.repeat):
                 s0 = time.perf_counter()
                 result = local.solve(inst, time_limit=60.0)
-                s1 = time.perf_counter()
-                if rep == 0:
-                    continue
-                wire.append((t1 - t0) - solution.statistics.runtime)
-                runtimes.append(solution.statistics.runtime)
-                base.append((s1 - s0) - result.stats.runtime_s)
+                base.append((time.perf_counter() - s0) - result.stats.runtime_s)
                 splits.append(codec_split(inst, local))
     finally:
         node.close()

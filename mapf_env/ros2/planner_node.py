@@ -75,15 +75,24 @@ class PlannerNode:
         if cached is not None:
             log.info("re-sent instance: answering again from memory")
             return cached
+        t0 = time.perf_counter()
         try:
             msg = cdr.decode(m.MAPFInstance, payload)
+            t1 = time.perf_counter()
             decoded = convert.instance_of_message(msg)
         except MessageError as exc:
             self.rejected += 1
             log.error("rejected an instance (%d bytes): %s", len(payload), exc)
             return None
+        t2 = time.perf_counter()
         result = self.solve(decoded)
+        t3 = time.perf_counter()
         solution = cdr.encode(convert.solution_message(result, decoded, self.algorithm))
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("id %d step %d: decode %.2f ms, check %.2f ms, solve %.2f ms (runtime "
+                      "%.2f ms), answer %.2f ms", decoded.id, decoded.step, (t1 - t0) * 1e3,
+                      (t2 - t1) * 1e3, (t3 - t2) * 1e3, result.stats.runtime_s * 1e3,
+                      (time.perf_counter() - t3) * 1e3)
         self._answers[key] = solution
         while len(self._answers) > _REMEMBERED:
             self._answers.popitem(last=False)
