@@ -97,6 +97,7 @@ def _configure_demo(p: argparse.ArgumentParser) -> None:
 def cmd_demo(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
     from mapf_env.evaluation.warmup import warm_up
@@ -105,15 +106,19 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from mapf_env.maps.scenarios import generate
     from mapf_env.policies import make_policy
 
-    grid = warehouse(args.warehouse)
-    scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
-    out: Path = args.out
-    out.mkdir(parents=True, exist_ok=True)
-    write_map(grid, out / f"{grid.name}.map")
-    write_scenario(scen, out / f"{scen.name}.scen")
-    print(f"map {grid.name} ({grid.height}x{grid.width}, {grid.num_free_cells} free cells), "
-          f"scenario {scen.name} ({args.agents} robots, {args.kind}, seed {args.seed})")
-    warm_up(args.planners, grid, scen)   # numba compilation / cache loading stays out of the timings
+    # a fresh install compiles here (the scenario generator's kernels, then the planners'): say
+    # so, and keep saying it
+    with compiling_notice():
+        grid = warehouse(args.warehouse)
+        scen = generate(grid, args.agents, kind=args.kind, seed=args.seed)
+        out: Path = args.out
+        out.mkdir(parents=True, exist_ok=True)
+        write_map(grid, out / f"{grid.name}.map")
+        write_scenario(scen, out / f"{scen.name}.scen")
+        print(f"map {grid.name} ({grid.height}x{grid.width}, {grid.num_free_cells} free cells), "
+              f"scenario {scen.name} ({args.agents} robots, {args.kind}, seed {args.seed})",
+              flush=True)
+        warm_up(args.planners, grid, scen)   # compilation / cache loading stays out of timings
     env = mapf_env.parallel_env(grid, scen, num_agents=args.agents, max_cycles=args.max_cycles)
     records = []
     try:
@@ -126,10 +131,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
                                            selection="first-n", progress=bar))
     finally:
         env.close()
-    print(episode_table(records))
-    save_records(records, out, stem="episodes")
-    charts = _write_charts(records, out)
-    charts += _summary_chart(records, out)
+    print(episode_table(records), flush=True)
+    print("writing records and charts ...", flush=True)
+    with compiling_notice(cold=False, label="writing charts"):   # matplotlib: seconds
+        save_records(records, out, stem="episodes")
+        charts = _write_charts(records, out)
+        charts += _summary_chart(records, out)
     print(f"records and charts written to {out.resolve()}: "
           + ", ".join(p.name for p in charts))
     return 0
@@ -193,13 +200,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
 
 
 def _animation_writer(kind: str) -> Any:
-    try:
-        from mapf_env.render import save_animation
-        from mapf_env.render.animation import AnimationDependencyError, find_ffmpeg
-    except ImportError as exc:
-        raise MapfEnvError(
-            "--render requires the render module (mapf_env.render.save_animation) and the viz "
-            f"extra (pip install 'mapf_env[viz]'), which are not available here ({exc})") from exc
+    # matplotlib and pygame load on use: a missing viz extra is reported by save_animation
+    from mapf_env.render import save_animation
+    from mapf_env.render.animation import AnimationDependencyError, find_ffmpeg
+
     if kind == "mp4":   # before the episode, not after it
         try:
             find_ffmpeg()
@@ -211,6 +215,7 @@ def _animation_writer(kind: str) -> Any:
 def cmd_run(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
     from mapf_env.evaluation.warmup import warm_up
@@ -221,7 +226,8 @@ def cmd_run(args: argparse.Namespace) -> int:
                          switch=args.switch, seed=args.seed)
     if isinstance(policy, ExpertPolicy) and not args.no_warmup:
         # numba compilation / cache loading stays out of the recorded runtimes (as in demo)
-        warm_up([args.policy], args.map, args.scen)
+        with compiling_notice():
+            warm_up([args.policy], args.map, args.scen)
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on
@@ -260,6 +266,8 @@ def cmd_run(args: argparse.Namespace) -> int:
     charts = _write_charts([record], out)
     if save_animation is not None:
         animation = out / f"episode.{args.render}"
+        # a long episode takes a while to encode (about 25 ms a frame): say so first
+        print(f"writing {animation.name} ({record.num_steps} steps)...", flush=True)
         save_animation(trajectory_log, animation)
         charts.append(animation)
     print(f"records and charts written to {out.resolve()}: " + ", ".join(p.name for p in charts))
