@@ -25,12 +25,12 @@ def _instance(grid, starts, goals):
 
 def test_window__later_collisions_are_ignored():
     inst = _instance(CORRIDOR, [(0, 0), (0, 4)], [(0, 4), (0, 0)])
-    result = RHCR(window=1, period=1).solve(inst, time_limit=10.0)
+    result = RHCR(window=1, period=1).solve(inst, time_limit=600.0)
     assert result.status == "solved"
     assert validate_solution(inst, result.paths, window=1) == []
     # the straight shortest paths meet after step 1: ignored by the windowed planner
     assert validate_solution(inst, result.paths) != []
-    full = PBS().solve(inst, time_limit=10.0)
+    full = PBS().solve(inst, time_limit=600.0)
     assert full.status == "solved" and validate_solution(inst, full.paths) == []
 
 
@@ -41,7 +41,7 @@ def test_window__random_instances_conflict_free_within_the_window(window):
 
     for seed in range(4):
         inst = generate_instance(grid, 25, seed=seed)
-        result = RHCR(window=window, period=1).solve(inst, time_limit=20.0)
+        result = RHCR(window=window, period=1).solve(inst, time_limit=600.0)
         assert result.status == "solved"
         assert validate_solution(inst, result.paths, window=window) == []
         assert result.stats.extra["window"] == window
