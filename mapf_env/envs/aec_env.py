@@ -33,11 +33,11 @@ directly and as ``env.parallel``.
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 from pettingzoo import AECEnv
-from pettingzoo.utils.env import AECIterable, AECIterator
 from pettingzoo.utils.env_logger import EnvLogger
 
 from mapf_env.envs.parallel import MAPFParallelEnv
@@ -115,6 +115,7 @@ class MAPFAECEnv(AECEnv):
         self.rewards = dict.fromkeys(self.agents, 0)
         self._cumulative_rewards = dict.fromkeys(self.agents, 0)
         self._skip_agent_selection = None
+        self._dead = 0
 
     def _start_cycle(self, order: list[str]) -> None:
         self._order = order
@@ -140,11 +141,12 @@ class MAPFAECEnv(AECEnv):
             EnvLogger.warn_step_after_terminated_truncated()
             return
         agent = self.agent_selection
-        if self.terminations[agent] or self.truncations[agent]:
+        if self._dead:   # agents ended by the last cycle take their dead steps first, in order
             if action is not None:
                 raise InvalidActionError(f"expected None as the action of {agent}, which "
                                          f"has terminated or been truncated, found {action!r}")
             del self._actions[agent]
+            self._dead -= 1
             self._was_dead_step(action)
             return
         if action.__class__ is not int or not 0 <= action < NUM_ACTIONS:
@@ -180,13 +182,16 @@ class MAPFAECEnv(AECEnv):
             self.agents = live + sorted((a for a in obs if a not in alive), key=str)
         if live:
             self._start_cycle(live)
-        if len(live) != len(self.agents):  # the core's live agents are never terminated
+        self._dead = len(self.agents) - len(live)   # the core's live agents are never ended
+        if self._dead:
             self._deads_step_first()
 
-    def agent_iter(self, max_iter: int = 2**63) -> AECIterable:
+    def agent_iter(self, max_iter: int = 2**63) -> Iterator[str]:
+        """The agents in turn order until none is left (or ``max_iter`` turns); like the
+        order-enforcing wrapper's, it insists on a ``step`` between two turns."""
         if not self._has_reset:
             EnvLogger.error_agent_iter_before_reset()
-        return _Iterable(self, max_iter)
+        return _turns(self, max_iter)   # a generator: resuming it is cheaper than __next__
 
     # -- the rest of the API --------------------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -212,19 +217,9 @@ class MAPFAECEnv(AECEnv):
         self.__dict__.update(state)
 
 
-class _Iterable(AECIterable):
-    def __iter__(self) -> AECIterator:
-        return _Iterator(self.env, self.max_iter)
-
-
-class _Iterator(AECIterator):
-    """``agent_iter``'s iterator; like the order-enforcing wrapper's, it insists on a step."""
-
-    def __next__(self) -> str:
-        env = self.env
-        if not env.agents or self.iters_til_term <= 0:
-            raise StopIteration
-        self.iters_til_term -= 1
+def _turns(env: MAPFAECEnv, max_iter: int) -> Iterator[str]:
+    while env.agents and max_iter > 0:
+        max_iter -= 1
         assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"
         env._has_updated = False
-        return env.agent_selection
+        yield env.agent_selection

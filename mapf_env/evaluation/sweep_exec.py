@@ -135,13 +135,13 @@ class ProcessExecutor:
             out.append((slot, message))
         return out
 
-    def _reap(self, slot: int) -> int | None:
+    def _reap(self, slot: int, grace: float = 5.0) -> int | None:
         proc, conn = self._procs[slot], self._conns[slot]
         if conn is not None:
             conn.close()
         code = None
         if proc is not None:
-            proc.join(timeout=5)
+            proc.join(timeout=grace)
             if proc.is_alive():
                 proc.kill()
                 proc.join()
@@ -157,12 +157,15 @@ class ProcessExecutor:
         self._reap(slot)
 
     def close(self) -> None:
+        # every record is in by now: ask all workers to stop at once, then give each a moment
+        # (a worker's interpreter teardown is seconds of nothing useful) before killing it
         for slot in range(self.slots):
             conn = self._conns[slot]
             if conn is not None:
                 with contextlib.suppress(OSError):
                     conn.send(None)
-            self._reap(slot)
+        for slot in range(self.slots):
+            self._reap(slot, grace=0.5)
 
 
 class RayExecutor:
