@@ -16,17 +16,26 @@ pytestmark = pytest.mark.ros2
 from ros2_helpers import REPO, free_domain_id, node_env  # noqa: E402
 
 PROBE = """
-import sys, time
+import os, sys, time
 from mapf_env.ros2.dds import Node
 from mapf_env.ros2 import messages as m
 iface = None if sys.argv[2] == "-" else sys.argv[2]
 n = Node("probe", domain_id=int(sys.argv[1]), interface=iface)
 p = n.publisher("/probe", m.Position); s = n.subscription("/probe", m.Position)
+me, heard, seen = os.getpid(), False, (0, 0)
 end = time.monotonic() + float(sys.argv[3])
-while time.monotonic() < end and p.matched < 2:
+# until the other process's sample arrives, then a little longer so that it hears ours
+while time.monotonic() < end and not heard:
+    if p.matched >= 2:
+        p.publish(m.Position(pos_x=me))
     n.wait(0.1)
-n.wait(1.0)
-print(p.matched - 1, s.matched - 1)   # endpoints of the other process (minus our own)
+    heard = any(x.pos_x != me for x in s.take())
+    seen = max(seen, (p.matched - 1, s.matched - 1))   # the other's endpoints (minus our own)
+linger = time.monotonic() + 2.0
+while heard and time.monotonic() < linger:
+    p.publish(m.Position(pos_x=me))
+    n.wait(0.1)
+print(*seen)   # the most endpoints of the other process seen at once
 """
 
 
