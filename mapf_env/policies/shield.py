@@ -13,8 +13,8 @@ kernel of :mod:`mapf_env.planners.pibt`:
   the distance of each move's cell to the agent's goal): with ``w`` large the distance ranks and
   the model breaks ties, with ``w`` small the model ranks and the distance breaks near-ties.
   ``fallback_after = k``: an agent off its goal whose distance to the goal has not reached a new
-  minimum for ``k`` steps ranks by distance until it does (the model only breaks ties among
-  equally close cells). Waiting and oscillating both count as no progress, so a deadlock or
+  minimum for ``k`` steps ranks by distance from then until it reaches its goal (the model only
+  breaks ties among equally close cells). Waiting and oscillating both count as no progress, so a deadlock or
   livelock of the model's preferences turns back into PIBT's own dynamics.
 * **Priorities** (as PIBT, kept per agent for the episode): initially ``d(start) / cells``; +1
   every step an agent is off its goal, back to the fractional part on its goal. The agent that
@@ -93,7 +93,7 @@ class ShieldedPolicy:
         heuristic_weight: weight of the distance term added to the scores (default 0).
         fallback_after: with ``k > 0``, an agent off its goal that has not come closer to it
             than ever before for ``k`` steps ranks by distance (PIBT's own preferences, the
-            scores only break ties) until it does (default 0: never).
+            scores only break ties) until it reaches its goal (default 0: never).
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
@@ -131,6 +131,7 @@ class ShieldedPolicy:
         self._fresh = np.ones(n, dtype=bool)
         self._best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
         self._stalled = np.zeros(n, dtype=np.int64)
+        self._fallen = np.zeros(n, dtype=bool)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
         for k in np.flatnonzero(self._goals[rows] != goals).tolist():
@@ -138,6 +139,7 @@ class ShieldedPolicy:
             if self.fallback_after > 0:  # a new goal: progress is counted afresh
                 self._best[r] = np.iinfo(np.int64).max
                 self._stalled[r] = 0
+                self._fallen[r] = False
             self._dist[r] = self._grid.distances(int(goals[k]))
             self._goals[r] = goals[k]
             if self._fresh[r]:
@@ -174,7 +176,9 @@ class ShieldedPolicy:
             self._best[rows] = np.minimum(d, self._best[rows])
             stalled = np.where(better | (d == 0), 0, self._stalled[rows] + 1)
             self._stalled[rows] = stalled
-            stuck = stalled >= self.fallback_after
+            # sticky: once an agent fell back it ranks by distance until it reaches its goal
+            stuck = (stalled >= self.fallback_after) | (self._fallen[rows] & (d > 0))
+            self._fallen[rows] = stuck
             if stuck.any():
                 greedy = greedy_preferences(neighbors, cells[stuck], self._dist, rows[stuck])
                 own = scores[stuck]

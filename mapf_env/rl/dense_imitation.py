@@ -342,6 +342,7 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
         device = "cuda" if torch.cuda.is_available() else "cpu"
     torch.manual_seed(seed)
     t_start = time.perf_counter()
+    commit = _commit()  # the code the run starts from
     cells = [(m, n) for m, counts in maps for n in counts]
     parts: list[DenseDataset] = []
     if dataset is not None and Path(dataset).is_file():
@@ -398,7 +399,7 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
         "name": "learned-dense",
         "command": command,
         "seed": seed,
-        "commit": _commit(),
+        "commit": commit,
         "device": device,
         "wall_time_s": round(time.perf_counter() - t_start, 1),
         "observation": {"kind": "dense", "radius": radius, "channels": list(channels)},

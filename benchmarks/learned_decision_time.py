@@ -1,0 +1,72 @@
+"""Per-step decision time of the shielded learned policy against PIBT and PBS, same run.
+
+For each agent count: warehouse-10-20-10-2-1 even-1 (first N rows), the learned policy drives
+``--steps`` steps after an untimed warm-up; every ``act`` call is timed (perf_counter), split
+into building the windows + the network (``scores``) and the shield (PIBT kernel, priorities,
+fallback). PIBT (greedy, swap) is timed the same way on the same steps' states; PBS's decision
+time is its first (planning) call on the start state, then following the plan costs ~0. Medians
+and 90th percentiles over the steps. Pin it to one core with ``taskset -c 0``.
+
+    taskset -c 0 python benchmarks/learned_decision_time.py --agents 100,300,450
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+import mapf_env
+from mapf_env.planners import make_planner
+from mapf_env.policies import make_policy
+
+
+def main() -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--agents", default="100,300,450")
+    p.add_argument("--steps", type=int, default=60)
+    p.add_argument("--pbs-limit", type=float, default=30.0)
+    args = p.parse_args()
+    print("| N | learned+shield ms (median / p90) | of which scores | of which shield | "
+          "PIBT ms (median / p90) | PBS first call s |")
+    print("|---:|---:|---:|---:|---:|---:|")
+    for n in (int(x) for x in args.agents.split(",")):
+        scen = "warehouse-10-20-10-2-1-even-1"
+        env = mapf_env.parallel_env("warehouse-10-20-10-2-1", scen, num_agents=n,
+                                    max_cycles=512, observations=False)
+        learned, pibt = make_policy("learned", seed=0), make_policy("pibt", seed=0)
+        env.reset(seed=0)
+        for pol in (learned, pibt):
+            pol.reset(env, seed=0)
+            pol.act(env, {a: None for a in env.agents})  # warm-up (numba, caches)
+        total, scores, shield, greedy = [], [], [], []
+        for _ in range(args.steps):
+            obs = {a: None for a in env.agents}
+            t0 = time.perf_counter()
+            pibt.act(env, obs)
+            t1 = time.perf_counter()
+            actions = learned.act(env, obs)
+            t2 = time.perf_counter()
+            greedy.append(t1 - t0)
+            total.append(t2 - t1)
+            scores.append(learned.last_timing["scores_s"])
+            shield.append(learned.last_timing["shield_s"])
+            env.step(actions)
+            if not env.agents:
+                break
+        env.reset(seed=0)
+        t0 = time.perf_counter()
+        res = make_planner("pbs").solve(env.unwrapped.instance(), time_limit=args.pbs_limit)
+        pbs_s = time.perf_counter() - t0
+
+        def q(x):
+            x = 1e3 * np.asarray(x)
+            return f"{np.median(x):.2f} / {np.percentile(x, 90):.2f}"
+        print(f"| {n} | {q(total)} | {q(scores)} | {q(shield)} | {q(greedy)} | "
+              f"{pbs_s:.2f} ({res.status}) |", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
