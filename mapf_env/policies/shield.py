@@ -111,6 +111,7 @@ class ShieldedPolicy:
         self._grid: Any = None
         self._index: dict[str, int] = {}
         self._scratch: PIBTScratch | None = None
+        self._rng = np.random.default_rng()
 
     @property
     def obs_radius(self) -> int:
@@ -118,6 +119,7 @@ class ShieldedPolicy:
 
     def reset(self, env: Any, seed: int | None = None) -> None:
         reset_policy(self.scorer, env, seed)
+        self._rng = np.random.default_rng(seed)
         self._grid = None
 
     def _setup(self, env: Any, grid: Any) -> None:
@@ -186,9 +188,12 @@ class ShieldedPolicy:
                 span = np.where(finite, own, 0.0)
                 span = span.max(axis=1, keepdims=True) - np.where(finite, own, np.inf).min(
                     axis=1, keepdims=True)
-                # the scores only order moves of equal distance: scaled into (0, 0.5)
+                # the scores only order moves of equal distance: scaled into [0, 0.5], plus
+                # PIBT's seeded tie-breaking noise in [0, 0.5) (a deterministic tie-break can
+                # cycle forever)
                 scores[stuck] = greedy + 0.5 * np.where(
-                    finite, (own - own.max(axis=1, keepdims=True)) / (span + 1e-9) + 1.0, 0.0)
+                    finite, (own - own.max(axis=1, keepdims=True)) / (span + 1e-9) + 1.0, 0.0) \
+                    + 0.5 * self._rng.random(greedy.shape)
         priorities = self._priorities[rows]
         update_priorities(priorities, cells == instance.goals)
         self._priorities[rows] = priorities
