@@ -99,9 +99,10 @@ class MLPScorer:
         h = np.asarray(x, dtype=np.float32).reshape(x.shape[0], -1)
         # One BLAS thread: these products are small, and on a loaded machine OpenBLAS's
         # spinning worker threads made a 100-agent step 30x slower (docs/rl.md).
-        threads = _BLAS[0]() if _BLAS is not None else 1
-        if threads != 1:
-            _BLAS[1](1)
+        blas = _BLAS
+        threads = blas[0]() if blas is not None else 1
+        if blas is not None and threads != 1:
+            blas[1](1)
         try:
             for k, (w, b) in enumerate(self.layers):
                 h = h @ w
@@ -109,15 +110,15 @@ class MLPScorer:
                 if k < len(self.layers) - 1:
                     np.maximum(h, 0.0, out=h)
         finally:
-            if threads != 1:
-                _BLAS[1](threads)
+            if blas is not None and threads != 1:
+                blas[1](threads)
         return h
 
     def save(self, path: str | Path, card: dict[str, Any] | None = None) -> Path:
         """Write the weights (``.npz``) and, with ``card``, the model card (``.json``)."""
         path = Path(path).with_suffix(".npz")
         path.parent.mkdir(parents=True, exist_ok=True)
-        arrays: dict[str, np.ndarray] = {}
+        arrays: dict[str, Any] = {}
         for k, (w, b) in enumerate(self.layers):
             arrays[f"w{k}"], arrays[f"b{k}"] = w, b
         meta = {"format": MODEL_FORMAT, "radius": self.radius, "channels": list(self.channels),

@@ -168,7 +168,7 @@ def record(map_spec: str, num_agents: int, episodes: int, *, seed: int, radius: 
     scale = _scales(tuple(channels), radius)
     nxt_slot = channels.index("neighbour_next") if "neighbour_next" in channels else -1
     rng = np.random.default_rng(seed)
-    options = {"anytime": True} if expert == "lacam" else {}
+    options: dict[str, Any] = {"anytime": True} if expert == "lacam" else {}
     planner = make_planner(expert, **options)
     chunks: dict[str, list[np.ndarray]] = {"w": [], "a": [], "m": []}
     stats = {"episodes": 0, "solved": 0, "labelled_steps": 0, "failed_labels": 0}
@@ -250,7 +250,8 @@ class ScorerNet(nn.Module):
         return h
 
     def export(self, radius: int, channels: tuple[str, ...]) -> MLPScorer:
-        layers = [(lay.weight.detach().cpu().numpy().T.copy(), lay.bias.detach().cpu().numpy().copy())
+        layers = [(lay.weight.detach().cpu().numpy().T.copy(),  # type: ignore[operator]
+                   lay.bias.detach().cpu().numpy().copy())  # type: ignore[operator]
                   for lay in self.layers]
         return MLPScorer(layers, radius, channels)
 
