@@ -70,7 +70,7 @@ def env(map: GridMap | str | os.PathLike,
         goals: Any = None, starts: Any = None, num_checkpoints: int = 1,
         tasks: Any = None, info_action_mask: bool = True,
         observation: str = "window") -> AECEnv:
-    """The AEC env (PettingZoo's standard wrappers around the parallel env; same arguments)."""
+    """The native AEC env (:class:`mapf_env.envs.MAPFAECEnv`; the parallel env's arguments)."""
     from mapf_env.envs.aec import env as _aec
 
     return _aec(

@@ -124,7 +124,8 @@ class MLPScorer:
         meta = {"format": MODEL_FORMAT, "radius": self.radius, "channels": list(self.channels),
                 "layers": len(self.layers)}
         with open(path, "wb") as fh:
-            np.savez_compressed(fh, meta=np.array(json.dumps(meta)), **arrays)
+            savez: Any = np.savez_compressed   # numpy's stub types **arrays as allow_pickle
+            savez(fh, meta=np.array(json.dumps(meta)), **arrays)
         if card is not None:
             card = {**card, "model": {**meta, "parameters": self.num_parameters,
                                       "file": path.name}}

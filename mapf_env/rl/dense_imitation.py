@@ -250,9 +250,8 @@ class ScorerNet(nn.Module):
         return h
 
     def export(self, radius: int, channels: tuple[str, ...]) -> MLPScorer:
-        layers = [(lay.weight.detach().cpu().numpy().T.copy(),  # type: ignore[operator]
-                   lay.bias.detach().cpu().numpy().copy())  # type: ignore[operator]
-                  for lay in self.layers]
+        layers = [(lay.weight.detach().cpu().numpy().T.copy(), lay.bias.detach().cpu().numpy().copy())
+                  for lay in self.layers if isinstance(lay, nn.Linear)]
         return MLPScorer(layers, radius, channels)
 
 

@@ -26,7 +26,6 @@ import hashlib
 import logging
 import time
 from collections import OrderedDict
-from typing import Any
 
 from mapf_env.errors import MessageError
 from mapf_env.planners.base import PlanResult, make_planner
@@ -47,12 +46,21 @@ class PlannerNode:
         time_limit: seconds per planner call.
         seed: passed to every planner call.
         domain_id, interface: see :class:`~mapf_env.ros2.dds.Node`.
+        warmup: compile the planner before joining the domain, so that a controller that
+            discovers the node is answered at once
+            (:func:`mapf_env.evaluation.warmup.warm_up`).
     """
 
     def __init__(self, planner: str = "pbs", *, time_limit: float = 60.0, seed: int | None = None,
-                 domain_id: int = 0, interface: str | None = None) -> None:
+                 domain_id: int = 0, interface: str | None = None, warmup: bool = False) -> None:
         name, options = parse_planner_spec(planner)
         self.planner = make_planner(name, **options)
+        if warmup:   # the package's one warm-up, on its tiny map
+            from mapf_env.evaluation.warmup import warm_up
+            from mapf_env.policies import ExpertPolicy
+
+            warm_up([ExpertPolicy(self.planner, time_limit=10.0)], num_agents=2,
+                    step_agents=None, max_cycles=16)
         self.algorithm = str(getattr(self.planner, "name", name))
         self.time_limit = float(time_limit)
         self.seed = seed
@@ -71,15 +79,24 @@ class PlannerNode:
         if cached is not None:
             log.info("re-sent instance: answering again from memory")
             return cached
+        t0 = time.perf_counter()
         try:
             msg = cdr.decode(m.MAPFInstance, payload)
+            t1 = time.perf_counter()
             decoded = convert.instance_of_message(msg)
         except MessageError as exc:
             self.rejected += 1
             log.error("rejected an instance (%d bytes): %s", len(payload), exc)
             return None
+        t2 = time.perf_counter()
         result = self.solve(decoded)
+        t3 = time.perf_counter()
         solution = cdr.encode(convert.solution_message(result, decoded, self.algorithm))
+        if log.isEnabledFor(logging.DEBUG):
+            log.debug("id %d step %d: decode %.2f ms, check %.2f ms, solve %.2f ms (runtime "
+                      "%.2f ms), answer %.2f ms", decoded.id, decoded.step, (t1 - t0) * 1e3,
+                      (t2 - t1) * 1e3, (t3 - t2) * 1e3, result.stats.runtime_s * 1e3,
+                      (time.perf_counter() - t3) * 1e3)
         self._answers[key] = solution
         while len(self._answers) > _REMEMBERED:
             self._answers.popitem(last=False)
@@ -125,17 +142,3 @@ class PlannerNode:
 
     def close(self) -> None:
         self.node.close()
-
-
-def warm_up(planner: Any, time_limit: float = 10.0) -> None:
-    """Compile the planner's numba kernels before serving (the first call would otherwise carry
-    the compilation in its runtime)."""
-    import numpy as np
-
-    from mapf_env.core.grid import GridMap
-    from mapf_env.core.instance import Instance
-
-    grid = GridMap.from_ascii("....\n.@@.\n....")
-    start = time.perf_counter()
-    planner.solve(Instance(grid, np.array([0, 3]), np.array([11, 8])), time_limit=time_limit)
-    log.debug("warm-up took %.2f s", time.perf_counter() - start)
