@@ -118,7 +118,7 @@ class MLPScorer:
         """Write the weights (``.npz``) and, with ``card``, the model card (``.json``)."""
         path = Path(path).with_suffix(".npz")
         path.parent.mkdir(parents=True, exist_ok=True)
-        arrays: dict[str, np.ndarray] = {}
+        arrays: dict[str, Any] = {}
         for k, (w, b) in enumerate(self.layers):
             arrays[f"w{k}"], arrays[f"b{k}"] = w, b
         meta = {"format": MODEL_FORMAT, "radius": self.radius, "channels": list(self.channels),
