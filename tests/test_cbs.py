@@ -354,7 +354,9 @@ def test_cbs__every_option_set_keeps_the_brute_force_optimum(options, instance):
 @given(instance=crossing_instances())
 def test_cbs__rectangle_reasoning_keeps_the_optimum_on_crossing_agents(options, instance):
     expected = joint_optimal_soc(instance, max_states=3_000_000)
-    result = CBS(max_nodes=3000, **{**ICBS, **options}).solve(instance, time_limit=NO_CLOCK)
+    # WDG runs a two-agent sub-search per CT node: a rare hard draw spent ~1 min on 3000 nodes
+    max_nodes = 500 if options.get("heuristic") == "wdg" else 3000
+    result = CBS(max_nodes=max_nodes, **{**ICBS, **options}).solve(instance, time_limit=NO_CLOCK)
     check_against_optimum(instance, result, expected)
 
 

@@ -23,6 +23,10 @@ from mapf_env.policies import (
 )
 from mapf_env.types import Action
 
+# the planner calls below stop on solving, never on the clock (a cold numba cache under load
+# once made a 20 s limit a failure)
+NO_CLOCK = float("inf")
+
 CORRIDOR = GridMap.from_ascii("""
 .......
 .......
@@ -444,7 +448,7 @@ def test_expert_real__env_executes_the_plan_exactly(planner, replan, thesis_env_
     from mapf_env.planners import make_planner
 
     record = run_episode(env, ExpertPolicy(Capture(make_planner(planner)), replan=replan,
-                                           time_limit=20.0))
+                                           time_limit=NO_CLOCK))
     (instance, result), = captured
     assert result.solved and validate_solution(instance, result.paths) == []
     assert record.success and record.planner_calls == 1
@@ -456,7 +460,7 @@ def test_expert_real__env_executes_the_plan_exactly(planner, replan, thesis_env_
 @pytest.mark.parametrize("planner", ["pbs", "cbs"])
 def test_expert_real__every_step_records_stats_each_step(planner, thesis_env_factory):
     env = thesis_env_factory(30)
-    record = run_episode(env, ExpertPolicy(planner, time_limit=20.0))
+    record = run_episode(env, ExpertPolicy(planner, time_limit=NO_CLOCK))
     assert record.success and record.terminated
     assert len(record.steps) == record.num_steps == record.planner_calls
     assert all(s.planner_stats is not None and s.planner_stats.algorithm == planner
@@ -543,7 +547,7 @@ def test_expert_real__every_step_reaches_the_known_optimum(planner, warehouse_ma
     import mapf_env
 
     env = mapf_env.parallel_env(warehouse_map, warehouse_even1, num_agents=10)
-    record = run_episode(env, ExpertPolicy(planner, time_limit=20.0))
+    record = run_episode(env, ExpertPolicy(planner, time_limit=NO_CLOCK))
     assert record.success and record.sum_of_costs == 869
     assert record.steps[0].planner_stats.sum_of_costs == 869
 
