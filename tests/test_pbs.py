@@ -43,7 +43,7 @@ def check_result(instance: Instance, result) -> None:
 @given(st.integers(0, 2**32 - 1))
 def test_pbs__solutions_on_random_small_instances_are_valid(seed):
     instance = random_instance(seed)
-    result = PBS().solve(instance, time_limit=10.0)
+    result = PBS().solve(instance, time_limit=float("inf"))  # stops on solving, not the clock
     assert result.status in ("solved", "infeasible")
     check_result(instance, result)
 

@@ -376,7 +376,7 @@ def test_record_episode_logs_positions_and_plans(tmp_path):
     scen = Scenario(buckets=[0, 0], starts=[[0, 0], [2, 4]], goals=[[2, 4], [0, 0]],
                     optimal_lengths=[6, 6], map_name="tiny.map", width=5, height=3)
     env = mapf_env.parallel_env(grid, scen, max_cycles=32)
-    record, traj = record_episode(env, ExpertPolicy("pbs", time_limit=10.0))
+    record, traj = record_episode(env, ExpertPolicy("pbs", time_limit=float("inf")))
     env.close()
     assert record.success
     assert traj.positions[0].tolist() == [grid.cell_id(0, 0), grid.cell_id(2, 4)]

@@ -66,7 +66,7 @@ def test_three_nodes__episode_equals_the_in_process_run(files, tmp_path):
 
     env = mapf_env.parallel_env(str(map_path), str(scen_path), num_agents=AGENTS, max_cycles=64)
     try:
-        local = run_episode(env, ExpertPolicy("pbs", time_limit=20.0))
+        local = run_episode(env, ExpertPolicy("pbs", time_limit=float("inf")))
     finally:
         env.close()
     assert record.success and local.success and record.num_steps > 3

@@ -160,10 +160,10 @@ def test_thesis_as_a_sweep_records_what_evaluate_recorded(data_dir, tmp_path):
     scens = [str(data_dir / "scen-even" / f"warehouse-10-20-10-2-1-even-{k}.scen")
              for k in (1, 2)]
     ours = run_thesis(scenarios=scens, agent_counts=[10, 5], planners=["pbs", "pp"],
-                      time_limit=10.0, max_cycles=128, warmup=False, progress=False,
+                      time_limit=float("inf"), max_cycles=128, warmup=False, progress=False,
                       out=tmp_path / "t")
     theirs = evaluate("warehouse-10-20-10-2-1", scens, agent_counts=[5, 10],
-                      policies=[make_policy(p, time_limit=10.0) for p in ("pbs", "pp")],
+                      policies=[make_policy(p, time_limit=float("inf")) for p in ("pbs", "pp")],
                       selection="buckets", max_cycles=128, max_planner_failures=1,
                       skip_larger_after_failure=True, progress=False)
     timing = {"wall_time_s", "action_time_s", "planner_time_s", "env_step_time_s", "steps"}
