@@ -292,11 +292,13 @@ def plot_goals_per_agent(records: Sequence[EpisodeRecord], path: str | Path | No
     fig, axes = _figure()
     ax = axes[0, 0]
     drawn = 0
-    for record, label in zip(records, record_labels(records), strict=True):
+    for k, (record, label) in enumerate(zip(records, record_labels(records), strict=True)):
         if not record.goals_reached:
             continue
         goals = np.sort(np.asarray(record.goals_reached))[::-1]
-        ax.step(np.arange(goals.size), goals, where="mid", linewidth=1.2,
+        style = line_style(k)   # identical distributions stay visible, as in the other charts
+        ax.step(np.arange(goals.size), goals, where="mid", linestyle=style["linestyle"],
+                linewidth=style["linewidth"], zorder=style["zorder"],
                 label=f"{label} (mean {goals.mean():.2f})")
         drawn += 1
     ax.set_xlabel("agents, sorted by goals reached")
