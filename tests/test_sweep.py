@@ -81,24 +81,60 @@ def test_records_equal_those_of_evaluate(tmp_path):
 
 
 def test_failures_are_recorded_and_lose_no_other_cell(tmp_path):
+    # no time limit here: what is decided does not depend on the machine's load
     config = SweepConfig(maps=("empty-8-8",), scenarios=(None,), agents=(2,),
-                         policies=("random", "py:sweep_fakes:hang", "py:sweep_fakes:crash",
-                                   "py:sweep_fakes:boom", "pbs"),
-                         seeds=(0,), max_cycles=10, cell_time_limit=8.0, warmup=True)
+                         policies=("random", "py:sweep_fakes:crash", "py:sweep_fakes:boom",
+                                   "pbs"),
+                         seeds=(0, 1), max_cycles=10, cell_time_limit=None, warmup=True)
     records = run_sweep(config, tmp_path, workers=2, progress=False)
-    by_policy = {json.loads(r.params["cell"])[3]: r for r in records}
-    assert by_policy["py:sweep_fakes:hang"].aborted.startswith("timeout: cell over 8 s")
-    assert by_policy["py:sweep_fakes:crash"].aborted.startswith("crashed: worker exited with "
-                                                                 "code 3")
-    assert by_policy["py:sweep_fakes:boom"].aborted == \
-        "error: RuntimeError: this policy always fails"
-    assert by_policy["random"].num_steps == 10 and by_policy["pbs"].success
+    assert len(records) == 8 and len(read_table(tmp_path)) == 8
+    for r in records:
+        policy = json.loads(r.params["cell"])[3]
+        if policy == "py:sweep_fakes:crash":   # each crash kills its worker; the next is fresh
+            assert r.aborted == "crashed: worker exited with code 3"
+        elif policy == "py:sweep_fakes:boom":
+            assert r.aborted == "error: RuntimeError: this policy always fails"
+        else:
+            assert r.aborted == "" and r.num_steps > 0
+    assert sum(r.success for r in records if r.policy == "pbs") == 2
     assert not any(r.success for r in records if r.aborted)
-    assert len(read_table(tmp_path)) == 5
-    # a later run retries only the failed cells when asked to
+    # a later run retries nothing unless asked to, then only the failed cells
     again = []
     run_sweep(config, tmp_path, workers=0, progress=False, on_record=again.append)
     assert again == []
+    retried = []
+    run_sweep(config, tmp_path, workers=2, progress=False, on_record=retried.append,
+              retry_failed=True)
+    assert sorted(json.loads(r.params["cell"])[3] for r in retried) == \
+        ["py:sweep_fakes:boom"] * 2 + ["py:sweep_fakes:crash"] * 2
+
+
+def test_a_cell_over_its_time_limit_is_stopped_and_loses_no_other_cell(tmp_path):
+    # the hanging cell sleeps for an hour, so it times out whatever the load; the others are
+    # tiny, and under extreme load they too may time out: recorded as such, never lost
+    config = SweepConfig(maps=("empty-8-8",), scenarios=(None,), agents=(2,),
+                         policies=("py:sweep_fakes:hang", "random", "pbs"), seeds=(0,),
+                         max_cycles=10, cell_time_limit=2.0, warmup=True)
+    records = run_sweep(config, tmp_path, workers=2, progress=False)
+    by_policy = {json.loads(r.params["cell"])[3]: r for r in records}
+    assert set(by_policy) == {"py:sweep_fakes:hang", "random", "pbs"}
+    assert by_policy["py:sweep_fakes:hang"].aborted == "timeout: cell over 2 s"
+    for name in ("random", "pbs"):
+        r = by_policy[name]
+        assert r.aborted in ("", "timeout: cell over 2 s")
+        assert r.num_steps == 10 if name == "random" and not r.aborted else True
+    assert len(read_table(tmp_path)) == 3
+
+
+@pytest.mark.slow
+def test_spawned_workers_record_crashes_too(tmp_path):
+    # the start method of platforms without fork (macOS, Windows)
+    config = SweepConfig(maps=("empty-8-8",), scenarios=(None,), agents=(2,),
+                         policies=("py:sweep_fakes:crash", "random"), seeds=(0,),
+                         max_cycles=10, cell_time_limit=None, warmup=False)
+    records = run_sweep(config, tmp_path, workers=1, progress=False, start_method="spawn")
+    assert [r.aborted for r in records] == ["crashed: worker exited with code 3", ""]
+    assert records[1].num_steps == 10
 
 
 def test_skip_larger_after_failure_records_not_run(tmp_path):

@@ -19,6 +19,8 @@ actors (``ray="auto"`` or an address). Rules:
   every cell already in the table (``retry_failed=True`` reruns the timed-out, crashed and
   failing ones; the newest row of a cell wins). ``sweep.parquet`` is rewritten from the table
   at the end when pyarrow is installed.
+* **Order.** With one slot cells run in grid order; with several, the chains with the most
+  agents (summed over their cells) start first, so that the last cells to finish are short ones.
 * **Skipping larger counts.** With ``skip_larger_after_failure`` (the thesis's rule) the cells
   of one (map, scenario, policy) run in order of agent count, then seed, and once one fails the
   larger counts are recorded as ``"not run: failed with N agents"`` without running; such a
@@ -72,7 +74,8 @@ from mapf_env.evaluation.sweep_cells import (  # noqa: F401 (re-exported: the pu
 # ---------------------------------------------------------------------------------------------
 def run_sweep(config: SweepConfig, out: str | os.PathLike, *, workers: int | None = None,
               ray: str | None = None, retry_failed: bool = False, progress: bool = True,
-              on_record: Callable[[EpisodeRecord], None] | None = None) -> list[EpisodeRecord]:
+              on_record: Callable[[EpisodeRecord], None] | None = None,
+              start_method: str | None = None) -> list[EpisodeRecord]:
     """Run every cell of ``config`` not yet in ``out/sweep.csv``; returns the records of all
     cells of the grid, in :func:`cells` order (module docstring for the rules).
 
@@ -82,6 +85,9 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, *, workers: int | Non
         ray: None for local processes, else ``"auto"`` or a cluster address for ``ray.init``.
         retry_failed: rerun cells recorded as timed out, crashed or failing.
         on_record: called with each new record as it is written.
+        start_method: how local workers start: ``"fork"`` (the default on Linux: forked from
+            this process once it has warmed up), ``"spawn"`` or ``"forkserver"`` (fresh
+            interpreters that import and warm up themselves); see :mod:`.sweep_exec`.
     """
     from mapf_env.evaluation.sweep_exec import make_executor
 
@@ -104,8 +110,11 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, *, workers: int | Non
 
     with progress_bar(len(todo), config.name, enabled=progress) as bar:
         if todo:
-            executor = make_executor(0 if not todo else workers, ray, len(pending))
+            executor = make_executor(0 if not todo else workers, ray, len(pending),
+                                     start_method)
             try:
+                if hasattr(executor, "prepare"):
+                    executor.prepare(config, todo)
                 _schedule(config, pending, executor, finish)
             finally:
                 executor.close()
@@ -120,6 +129,8 @@ def _schedule(config: SweepConfig, pending: list[deque[Cell]], executor: Any,
     failed_at: dict[int, int] = {}            # chain index -> smallest failing agent count
     running: dict[int, tuple[int, Cell, float]] = {}   # slot -> (chain, cell, started)
     queue = deque(range(len(pending)))        # chains with cells left and none running
+    if executor.slots > 1:   # largest first (by agents), so no long cell is left for the end
+        queue = deque(sorted(queue, key=lambda k: -sum(c.agents for c in pending[k])))
     while queue or running:
         for slot in executor.free_slots(running):
             if not queue:

@@ -212,17 +212,24 @@ def failure_record(config: SweepConfig, cell: Cell, aborted: str) -> EpisodeReco
 _WARM: set[tuple] = set()
 
 
+def warm_env() -> None:
+    """Load the env's kernels (a tiny episode) and the runner's imports, once per process."""
+    if () in _WARM:
+        return
+    import mapf_env
+    import mapf_env.evaluation.runner  # noqa: F401 - what every cell imports
+
+    env = mapf_env.parallel_env("empty-8-8", None, num_agents=2, max_cycles=2)
+    env.reset(seed=0)
+    env.step({})
+    _WARM.add(())
+
+
 def prepare_cell(config: SweepConfig, cell: Cell) -> None:
     """The untimed part of a cell: with ``config.warmup``, the first cell of a (map, policy) in
     this process warms the policy's planner up (numba compiles or loads its cache); always, the
     env's kernels are loaded on a tiny map. Workers call it before a cell's clock starts."""
-    import mapf_env
-
-    if not _WARM:
-        env = mapf_env.parallel_env("empty-8-8", None, num_agents=2, max_cycles=2)
-        env.reset(seed=0)
-        env.step({})
-        _WARM.add(())
+    warm_env()
     if config.warmup and cell.chain[0::2] not in _WARM:
         from mapf_env.evaluation.warmup import warm_up
 

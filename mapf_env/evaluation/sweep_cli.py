@@ -27,6 +27,9 @@ def add_subparser(bench_sub: argparse._SubParsersAction) -> None:
     p.add_argument("--ray", default=None, metavar="auto|ADDRESS|local",
                    help="run on Ray: 'auto' joins the running cluster (ray start --head), an "
                         "address joins that one, 'local' starts one in this process")
+    p.add_argument("--start-method", choices=("fork", "spawn", "forkserver"), default=None,
+                   help="how local workers start (default: fork on Linux, after warming up "
+                        "here, so workers start with numba's kernels loaded; else spawn)")
     p.add_argument("--retry-failed", action="store_true",
                    help="rerun cells recorded as timed out, crashed or failing")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -60,7 +63,8 @@ def cmd_bench_sweep(args: argparse.Namespace) -> int:
     before = len(read_table(out))
     start = time.perf_counter()
     records = run_sweep(config, out, workers=args.workers, ray=args.ray,
-                        retry_failed=args.retry_failed, progress=not args.no_progress)
+                        retry_failed=args.retry_failed, progress=not args.no_progress,
+                        start_method=args.start_method)
     total = len(cells(config))
     print(f"sweep {config.name}: {total} cells, {len(records) - before} new in this run "
           f"({time.perf_counter() - start:.1f} s), {before} already in the table")

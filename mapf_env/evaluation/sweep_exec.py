@@ -4,12 +4,19 @@ An executor has numbered *slots* (one cell at a time each) and four operations t
 uses: ``free_slots(running)``, ``start(slot, config, cell)``, ``poll(running, timeout)`` (the
 slots that finished, with their records), ``started(slot)`` (when the worker began the cell,
 after its imports; None: unknown, the clock runs from submission) and ``kill(slot)`` (stop a
-cell over its time limit; the slot gets a fresh worker on its next start).
+cell over its time limit; the slot gets a fresh worker on its next start); optionally
+``prepare(config, todo)``, called once before the first cell.
 
 * :class:`InProcessExecutor` (``workers=0``): one slot, in this process, nothing to kill.
-* :class:`ProcessExecutor`: one ``spawn``-ed worker process per slot, fed through a pipe; a
-  worker that exits (a crash, the OOM killer) closes its pipe and its cell is recorded as
-  ``"crashed: ..."``. Workers import the package once and keep numba's compiled kernels.
+* :class:`ProcessExecutor`: one worker process per slot, fed through a pipe, running many cells;
+  a worker that exits (a crash, the OOM killer) closes its pipe and its cell is recorded as
+  ``"crashed: ..."``. On Linux workers are *forked* from this process after it has warmed up
+  (imports, the env's kernels, each built-in planner of the grid: :meth:`ProcessExecutor.
+  prepare`), so a worker, and the replacement of a killed one, starts in milliseconds with
+  numba's kernels loaded; elsewhere (or ``start_method="spawn"``) each worker is a fresh
+  interpreter that imports the package and warms up itself, which costs about 2 s per worker
+  and dominated sweeps of short cells. Nothing in this process runs threads when it forks (no
+  numba ``parallel=True`` kernel exists in the package).
 * :class:`RayExecutor`: one Ray actor (1 CPU) per slot on the cluster that ``ray.init(address)``
   joins (``"auto"``: the running cluster, e.g. after ``ray start --head``; an existing
   ``ray.init`` in this process is reused); a dead actor is a crash, a killed one is replaced.
@@ -21,7 +28,9 @@ from __future__ import annotations
 import contextlib
 import multiprocessing as mp
 import os
+import sys
 import time
+from collections.abc import Sequence
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -32,7 +41,17 @@ from mapf_env.evaluation.sweep_cells import (
     failure_record,
     prepare_cell,
     run_cell_safely,
+    warm_env,
 )
+
+#: ``start_method`` choices of :class:`ProcessExecutor` (None: :func:`default_start_method`).
+START_METHODS = ("fork", "spawn", "forkserver")
+
+
+def default_start_method() -> str:
+    """``"fork"`` on Linux (workers inherit the warmed-up parent), else ``"spawn"`` (macOS'
+    system libraries are not fork-safe; Windows has no fork)."""
+    return "fork" if sys.platform.startswith("linux") else "spawn"
 
 
 class InProcessExecutor:
@@ -80,11 +99,15 @@ def _worker_main(conn: Connection) -> None:
 
 
 class ProcessExecutor:
-    """``workers`` local worker processes (``spawn``: safe next to numba's and Qt's threads)."""
+    """``workers`` local worker processes, forked (Linux) or spawned (module docstring)."""
 
-    def __init__(self, workers: int) -> None:
+    def __init__(self, workers: int, start_method: str | None = None) -> None:
         self.slots = max(1, int(workers))
-        self._ctx = mp.get_context("spawn")
+        self.start_method = start_method or default_start_method()
+        if self.start_method not in START_METHODS:
+            raise ValueError(f"expected start_method in {list(START_METHODS)}, found "
+                             f"{self.start_method!r}")
+        self._ctx: Any = mp.get_context(self.start_method)
         self._procs: list[Any] = [None] * self.slots
         self._conns: list[Connection | None] = [None] * self.slots
         self._jobs: dict[int, tuple[SweepConfig, Cell]] = {}
@@ -97,7 +120,28 @@ class ProcessExecutor:
         """When the worker began the slot's cell (None: still starting up)."""
         return self._started.get(slot)
 
+    def prepare(self, config: SweepConfig, todo: Sequence[Cell]) -> None:
+        """Before the first cell, with ``fork``: warm up here what every worker would warm up
+        (the env's kernels; each (map, built-in policy) of ``todo``, as :func:`prepare_cell`
+        does), then fork all workers, which inherit it. ``py:`` policies (user code) are not
+        built here: they warm up in their worker, where a crash costs only that cell."""
+        if self.start_method != "fork":
+            return
+        warm_env()
+        seen: set[tuple] = set()
+        for cell in todo:
+            pair = cell.chain[0::2]
+            if pair not in seen and not cell.policy.startswith("py:"):
+                seen.add(pair)
+                prepare_cell(config, cell)
+        for slot in range(min(self.slots, len(todo))):
+            self._spawn(slot)
+
     def _spawn(self, slot: int) -> None:
+        if self.start_method == "fork":   # a child flushes inherited buffers when it exits
+            for stream in (sys.stdout, sys.stderr):
+                with contextlib.suppress(Exception):
+                    stream.flush()
         parent, child = self._ctx.Pipe()
         proc = self._ctx.Process(target=_worker_main, args=(child,), daemon=True,
                                  name=f"mapf-sweep-{slot}")
@@ -264,13 +308,14 @@ class _RayWorker:
         return run_cell_safely(config, cell)
 
 
-def make_executor(workers: int | None, ray: str | None, num_chains: int) -> Any:
-    """The executor for ``workers`` / ``ray`` (see :func:`mapf_env.evaluation.sweep.run_sweep`),
-    never with more slots than chains to run."""
+def make_executor(workers: int | None, ray: str | None, num_chains: int,
+                  start_method: str | None = None) -> Any:
+    """The executor for ``workers`` / ``ray`` / ``start_method`` (see
+    :func:`mapf_env.evaluation.sweep.run_sweep`), never with more slots than chains to run."""
     if ray is not None:
         return RayExecutor(workers, ray, num_chains)
     if workers is None:
         workers = os.cpu_count() or 1
     if workers == 0:
         return InProcessExecutor()
-    return ProcessExecutor(min(int(workers), max(1, num_chains)))
+    return ProcessExecutor(min(int(workers), max(1, num_chains)), start_method)
