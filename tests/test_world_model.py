@@ -152,6 +152,58 @@ def test_bfs_matches_reference(height, width, seed, density):
     assert grid.distances(source).tolist() == expected.tolist()
 
 
+@settings(max_examples=40, deadline=None)
+@given(st.integers(1, 9), st.integers(1, 9), st.integers(0, 2**32 - 1), st.floats(0.0, 0.6),
+       st.sampled_from([None, np.int32, np.uint16, np.int16]))
+def test_distance_rows__match_reference_and_refill_only_changed(height, width, seed, density,
+                                                               dtype):
+    from mapf_env.core.distance import DistanceRows
+
+    rng = np.random.default_rng(seed)
+    passable = rng.random((height, width)) >= density
+    grid = GridMap.from_passable(passable)
+    sources = rng.integers(grid.num_cells, size=3).astype(np.int32)
+    rows = DistanceRows(grid.neighbors, 3, sources, dtype=dtype)
+    if dtype is None:
+        assert rows.table.dtype == np.uint16  # tiny grids take the compact type
+    if rows.table.dtype == np.int32:
+        assert rows.unreachable == UNREACHABLE
+    for k in range(3):
+        expected = _reference_bfs(passable, divmod(int(sources[k]), width))
+        assert rows.lookup(np.full(grid.num_cells, k), np.arange(grid.num_cells)).tolist() == (
+            expected.tolist())
+    assert np.array_equal(rows.as_int32(), grid.distance_matrix(sources))
+    # same source again: nothing refilled; a new source for slot 1 only: only position 1
+    assert rows.assign(sources[[1]], rows=[1]).tolist() == []
+    new_source = (int(sources[1]) + 1) % grid.num_cells
+    refilled = rows.assign(np.array([sources[0], new_source]), rows=[0, 1]).tolist()
+    assert refilled == ([1] if new_source != sources[1] else [])
+    assert np.array_equal(rows.as_int32()[1], grid.distances(new_source))
+
+
+def test_distance_rows__type_follows_the_grid_size():
+    from mapf_env.core.distance import DistanceRows, compact_distance_dtype
+
+    assert compact_distance_dtype(65535) == np.uint16
+    assert compact_distance_dtype(65536) == np.int32
+    small = GridMap.from_passable(np.ones((3, 3), dtype=bool))
+    assert DistanceRows(small.neighbors, 1, [4], dtype=np.int8).unreachable == 127
+    big = GridMap.from_passable(np.ones((12, 12), dtype=bool))  # 144 cells: too many for int8
+    for dtype in (np.int8, np.float32):
+        with pytest.raises(ValueError, match="holds"):
+            DistanceRows(big.neighbors, 1, dtype=dtype)
+
+
+def test_instance__compact_rows_equal_heuristics():
+    inst = Instance(WALLED, np.array([0, 7]), np.array([2, 3]), name="two")
+    fresh = Instance(WALLED, np.array([0, 7]), np.array([2, 3]), name="two")
+    lengths = fresh.shortest_path_lengths()  # from the compact rows (no int32 matrix yet)
+    assert not fresh._heuristics
+    assert np.array_equal(inst.goal_distances().as_int32(), inst.heuristics())
+    assert np.array_equal(lengths, inst.shortest_path_lengths())
+    assert not inst.goal_distances().table.flags.writeable
+
+
 # ---------------------------------------------------------------------------------------------
 # Instance
 # ---------------------------------------------------------------------------------------------

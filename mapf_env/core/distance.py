@@ -5,6 +5,18 @@ A distance table holds, for every flat cell id, the number of unit moves to a so
 symmetric on a 4-connected grid, so the table from a goal is also the table *to* that goal: the
 exact single-agent cost-to-go that the env's observations, the planners' heuristics and the
 instance validation all share.
+
+Two ways to hold many tables:
+
+* :meth:`GridMap.distance_matrix <mapf_env.core.grid.GridMap.distance_matrix>` and
+  :meth:`Instance.heuristics <mapf_env.core.instance.Instance.heuristics>`: int32 rows with
+  :data:`~mapf_env.types.UNREACHABLE` (what CBS, SIPP and the observations read).
+* :class:`DistanceRows`: a *compact* store for thousands of agents (PIBT, LaCAM, the PIBT
+  policy): rows of the narrowest type that holds every distance of the grid (uint16 while the
+  grid has at most 65,535 cells, int32 otherwise; the sentinel :attr:`DistanceRows.unreachable`
+  is the type's largest value), filled in place by one numba call per batch, and refilled only
+  for rows whose source changed. Numba kernels index ``table[row, cell]`` directly and compare
+  with ``unreachable`` (passed as an argument), never with ``UNREACHABLE``.
 """
 
 from __future__ import annotations
@@ -46,6 +58,123 @@ def bfs_fill_many(neighbors: np.ndarray, sources: np.ndarray, out: np.ndarray) -
     """Row ``k`` of ``out`` (shape ``(len(sources), cells)``) gets the distances from ``sources[k]``."""
     for k in range(sources.shape[0]):
         bfs_fill(neighbors, sources[k], out[k])
+
+
+@nb.njit(cache=True, nogil=True)
+def bfs_fill_rows(neighbors: np.ndarray, sources: np.ndarray, rows: np.ndarray,
+                  out: np.ndarray, unreachable: int, queue: np.ndarray) -> None:
+    """Row ``rows[k]`` of ``out`` gets the BFS distances from ``sources[k]`` (any integer dtype;
+    ``unreachable`` for blocked and unreachable cells; ``queue`` is (cells,) int32 scratch)."""
+    num_cells = neighbors.shape[0]
+    for k in range(sources.shape[0]):
+        row = out[rows[k]]
+        for i in range(num_cells):
+            row[i] = unreachable
+        source = sources[k]
+        if neighbors[source, 0] < 0:
+            continue
+        head = 0
+        tail = 1
+        row[source] = 0
+        queue[0] = source
+        while head < tail:
+            cell = queue[head]
+            head += 1
+            next_dist = row[cell] + 1
+            for action in range(1, neighbors.shape[1]):
+                nxt = neighbors[cell, action]
+                if nxt >= 0 and row[nxt] == unreachable:
+                    row[nxt] = next_dist
+                    queue[tail] = nxt
+                    tail += 1
+
+
+def compact_distance_dtype(num_cells: int) -> np.dtype:
+    """The narrowest row type of :class:`DistanceRows` for a grid of ``num_cells`` cells: every
+    distance is below the number of cells, and the type's largest value is the sentinel."""
+    return np.dtype(np.uint16) if num_cells <= np.iinfo(np.uint16).max else np.dtype(np.int32)
+
+
+class DistanceRows:
+    """A store of BFS distance rows, one per slot (an agent), each to the slot's current source
+    (its goal): ``table[r, cell]`` is the number of moves from ``cell`` to ``sources[r]``, or
+    :attr:`unreachable` (blocked cell, other component). A slot with no source yet
+    (``sources[r] == -1``) holds unspecified values: the table is allocated without being
+    written, so its memory is touched once, by the BFS that fills it.
+
+    Args:
+        neighbors: ``GridMap.neighbors`` (the store keeps a reference).
+        num_rows: number of slots.
+        sources: optional initial sources (one per slot), filled at once.
+        dtype: row type (default :func:`compact_distance_dtype`; ``np.int32`` gives rows whose
+            sentinel equals :data:`~mapf_env.types.UNREACHABLE`).
+
+    :meth:`assign` fills only the slots whose source changed, in one numba call. Memory:
+    ``num_rows x cells x itemsize`` (4,000 agents on a 55,760-cell map: 446 MB in uint16 against
+    892 MB as int32), allocated once.
+    """
+
+    __slots__ = ("neighbors", "table", "sources", "unreachable", "_queue")
+
+    def __init__(self, neighbors: np.ndarray, num_rows: int, sources: np.ndarray | None = None,
+                 *, dtype: np.dtype | type | None = None) -> None:
+        num_cells = int(neighbors.shape[0])
+        dt = compact_distance_dtype(num_cells) if dtype is None else np.dtype(dtype)
+        if dt == np.int32:
+            self.unreachable = int(UNREACHABLE)
+        elif dt.kind in "iu" and np.iinfo(dt).max >= num_cells:
+            self.unreachable = int(np.iinfo(dt).max)
+        else:
+            raise ValueError(f"expected an integer row type that holds {num_cells} cells, "
+                             f"found {dt}")
+        self.neighbors = neighbors
+        self.table = np.empty((int(num_rows), num_cells), dtype=dt)
+        self.sources = np.full(int(num_rows), -1, dtype=np.int32)
+        self._queue = np.empty(num_cells, dtype=np.int32)
+        if sources is not None:
+            self.assign(sources)
+
+    @property
+    def num_rows(self) -> int:
+        return int(self.sources.shape[0])
+
+    @property
+    def nbytes(self) -> int:
+        return int(self.table.nbytes)
+
+    def assign(self, sources: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Set slot ``rows[k]``'s source to ``sources[k]`` (``rows`` default: all slots in
+        order; distinct) and refill, in one numba call, the slots whose source changed.
+        Returns the positions ``k`` (int64, ascending) whose slot was refilled."""
+        sources = np.asarray(sources, dtype=np.int32).reshape(-1)
+        if rows is None:
+            if sources.shape[0] != self.num_rows:
+                raise ValueError(f"expected {self.num_rows} sources, found {sources.shape[0]}")
+            rows_arr = np.arange(self.num_rows, dtype=np.int64)
+        else:
+            rows_arr = np.asarray(rows, dtype=np.int64).reshape(-1)
+        changed = np.flatnonzero(self.sources[rows_arr] != sources)
+        if changed.size:
+            slots = rows_arr[changed]
+            bfs_fill_rows(self.neighbors, sources[changed], slots, self.table,
+                          self.unreachable, self._queue)
+            self.sources[slots] = sources[changed]
+        return changed
+
+    def lookup(self, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """``table[rows, cells]`` as int64 with the sentinel mapped to ``UNREACHABLE``."""
+        d = self.table[np.asarray(rows, dtype=np.int64), np.asarray(cells, dtype=np.int64)]
+        d = d.astype(np.int64)
+        d[d == self.unreachable] = UNREACHABLE
+        return d
+
+    def as_int32(self) -> np.ndarray:
+        """The rows as a fresh int32 matrix with ``UNREACHABLE`` (the ``heuristics()`` form)."""
+        if self.table.dtype == np.int32:
+            return self.table.copy()
+        out = self.table.astype(np.int32)
+        out[self.table == self.unreachable] = UNREACHABLE
+        return out
 
 
 @nb.njit(cache=True, nogil=True)

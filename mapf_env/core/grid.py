@@ -19,9 +19,14 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from mapf_env.core.distance import bfs_fill, bfs_fill_many, component_labels
+from mapf_env.core.distance import (
+    DistanceRows,
+    bfs_fill,
+    bfs_fill_rows,
+    component_labels,
+)
 from mapf_env.errors import MapFormatError
-from mapf_env.types import MOVES, NUM_ACTIONS
+from mapf_env.types import MOVES, NUM_ACTIONS, UNREACHABLE
 
 PASSABLE_CHARS = frozenset(".GS")
 BLOCKED_CHARS = frozenset("@OTW")
@@ -75,6 +80,7 @@ class GridMap:
     neighbors: np.ndarray = field(init=False)
     _dist_cache: OrderedDict[int, np.ndarray] = field(init=False)
     _lock: threading.Lock = field(init=False)
+    _labels: list[np.ndarray] = field(init=False)
 
     #: Upper bound on the memory of cached distance tables per grid (least recently used
     #: tables are dropped first). Env resets with random goals would otherwise grow the cache
@@ -105,6 +111,7 @@ class GridMap:
         object.__setattr__(self, "neighbors", neighbors)
         object.__setattr__(self, "_dist_cache", OrderedDict())
         object.__setattr__(self, "_lock", threading.Lock())
+        object.__setattr__(self, "_labels", [])
 
     # -- construction -------------------------------------------------------------------------
     @classmethod
@@ -210,7 +217,12 @@ class GridMap:
         return self._remember(source, table)
 
     def distance_matrix(self, sources: Iterable[int]) -> np.ndarray:
-        """``(len(sources), cells)`` int32 stack of distance tables (a fresh, writable array)."""
+        """``(len(sources), cells)`` int32 stack of distance tables (a fresh, writable array).
+
+        Rows found in the cache are copied; the others are computed straight into the result.
+        They enter the cache only when the batch is small against the cache (a batch of
+        thousands of rows would only evict the cache while copying rows it cannot keep).
+        """
         sources = np.asarray(
             sources if isinstance(sources, np.ndarray) else list(sources), dtype=np.int32
         ).reshape(-1)
@@ -225,14 +237,24 @@ class GridMap:
                     self._dist_cache.move_to_end(s)
                     out[k] = table
         if missing:
-            fresh = np.empty((len(missing), self.num_cells), dtype=np.int32)
-            bfs_fill_many(self.neighbors, sources[missing], fresh)
-            for row, k in enumerate(missing):
-                out[k] = fresh[row]
-                table = fresh[row].copy()  # a view would pin the whole block in the cache
-                table.setflags(write=False)
-                self._remember(int(sources[k]), table)
+            rows = np.asarray(missing, dtype=np.int64)
+            bfs_fill_rows(self.neighbors, sources[rows], rows, out, int(UNREACHABLE),
+                          np.empty(self.num_cells, dtype=np.int32))
+            limit = max(1, self.distance_cache_bytes // max(1, 4 * self.num_cells))
+            if len(missing) <= max(1, limit // 4):
+                for k in missing:
+                    table = out[k].copy()  # a view would pin the whole block in the cache
+                    table.setflags(write=False)
+                    self._remember(int(sources[k]), table)
         return out
+
+    def distance_rows(self, sources: Iterable[int], *, dtype: Any = None) -> DistanceRows:
+        """A compact :class:`~mapf_env.core.distance.DistanceRows` store with one row per
+        source (uint16 rows on grids of at most 65,535 cells), filled at once; not cached."""
+        sources = np.asarray(
+            sources if isinstance(sources, np.ndarray) else list(sources), dtype=np.int32
+        ).reshape(-1)
+        return DistanceRows(self.neighbors, sources.shape[0], sources, dtype=dtype)
 
     @property
     def num_cached_distance_tables(self) -> int:
@@ -251,7 +273,11 @@ class GridMap:
     def components(self) -> np.ndarray:
         """Connected-component label per flat cell (-1 for blocked cells), labels from 0 in order
         of each component's lowest cell (:func:`~mapf_env.core.distance.component_labels`)."""
-        return component_labels(self.neighbors, np.zeros(self.num_cells, dtype=np.bool_))
+        if not self._labels:  # computed once per grid (instance validation asks every time)
+            labels = component_labels(self.neighbors, np.zeros(self.num_cells, dtype=np.bool_))
+            labels.setflags(write=False)
+            self._labels.append(labels)
+        return self._labels[0].copy()
 
     def to_ascii(self) -> str:
         """Rows of terrain characters joined by newlines."""

@@ -10,13 +10,15 @@ from __future__ import annotations
 
 import threading
 from collections import OrderedDict
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
+from mapf_env.core.distance import DistanceRows
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import InstanceError
-from mapf_env.types import UNREACHABLE
 
 
 @dataclass(frozen=True, eq=False)
@@ -35,6 +37,7 @@ class Instance:
     goals: np.ndarray
     name: str = ""
     _heuristics: list = field(default_factory=list, repr=False, compare=False)
+    _rows: list = field(default_factory=list, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         starts = _as_cells(self.starts, "starts")
@@ -67,9 +70,10 @@ class Instance:
                     f"{grid.coord(int(cells[k]))} (row, col)"
                 )
             _check_distinct(cells, label)
-        dist = self.heuristics()
-        reach = dist[np.arange(self.num_agents), self.starts]
-        unreachable = np.flatnonzero(reach >= UNREACHABLE)
+        # reachability by connected components: no distance table is built here (4,000 agents
+        # on a 55,760-cell map would take 892 MB and seconds before any planner runs)
+        labels = grid.components()
+        unreachable = np.flatnonzero(labels[self.starts] != labels[self.goals])
         if unreachable.size:
             k = int(unreachable[0])
             raise InstanceError(
@@ -96,6 +100,7 @@ class Instance:
         object.__setattr__(obj, "grid", grid)
         object.__setattr__(obj, "name", name)
         object.__setattr__(obj, "_heuristics", [])
+        object.__setattr__(obj, "_rows", [])
         return obj
 
     # -- accessors ------------------------------------------------------------------------------
@@ -104,14 +109,30 @@ class Instance:
         return int(self.starts.shape[0])
 
     def heuristics(self) -> np.ndarray:
-        """``(num_agents, cells)`` int32: BFS distance to each agent's goal (read-only, cached)."""
+        """``(num_agents, cells)`` int32: BFS distance to each agent's goal (read-only, cached;
+        ``UNREACHABLE`` for blocked and unreachable cells)."""
         if not self._heuristics:
             self._heuristics.append(_goal_matrix(self.grid, self.goals))
         return self._heuristics[0]
 
+    def goal_distances(self) -> DistanceRows:
+        """The same distances as :meth:`heuristics` in the compact store
+        (:class:`~mapf_env.core.distance.DistanceRows`: uint16 rows on grids of at most 65,535
+        cells, sentinel ``.unreachable``), for planners that scale to thousands of agents (PIBT,
+        LaCAM). Cached like :meth:`heuristics`; its table is read-only (never ``assign`` it)."""
+        if not self._rows:
+            self._rows.append(_goal_rows(self.grid, self.goals))
+        return self._rows[0]
+
     def shortest_path_lengths(self) -> np.ndarray:
-        """Single-agent 4-connected shortest path length per agent (a lower bound on its cost)."""
-        return self.heuristics()[np.arange(self.num_agents), self.starts].copy()
+        """Single-agent 4-connected shortest path length per agent (a lower bound on its cost).
+
+        Read from whichever distance store the instance already holds (the compact one when
+        neither is built yet)."""
+        idx = np.arange(self.num_agents)
+        if self._heuristics:
+            return self._heuristics[0][idx, self.starts].copy()
+        return self.goal_distances().lookup(idx, self.starts).astype(np.int32)
 
     def subset(self, agents: np.ndarray | list[int]) -> Instance:
         """The instance restricted to the given agents (in the given order)."""
@@ -134,30 +155,29 @@ class Instance:
         for key, value in state.items():
             object.__setattr__(self, key, value)
         object.__setattr__(self, "_heuristics", [])
+        object.__setattr__(self, "_rows", [])
 
 
 # Instances built step after step from an env's state (one per planner call) share their goals;
 # a small LRU of read-only goal-distance matrices spares each a fresh (agents x cells) copy.
-_MATRIX_CACHE: OrderedDict[tuple[int, bytes], tuple[GridMap, np.ndarray]] = OrderedDict()
+_MATRIX_CACHE: OrderedDict[tuple[str, int, bytes], tuple[GridMap, Any]] = OrderedDict()
 _MATRIX_CACHE_ENTRIES = 8
 _MATRIX_CACHE_BYTES = 64 * 2**20
 _MATRIX_LOCK = threading.Lock()
 
 
-def _goal_matrix(grid: GridMap, goals: np.ndarray) -> np.ndarray:
-    """Read-only ``(agents, cells)`` BFS distances to ``goals`` on ``grid`` (LRU-cached).
-
-    Keyed by the grid's identity (hashing a GridMap hashes its whole terrain); the entry keeps
-    the grid alive, so an id is never reused while its entry exists.
-    """
-    key = (id(grid), goals.tobytes())
+def _cached(kind: str, grid: GridMap, goals: np.ndarray, build: Callable[[], Any]) -> Any:
+    """LRU of read-only goal-distance stores, keyed by the grid's identity (hashing a GridMap
+    hashes its whole terrain) and the goals; the entry keeps the grid alive, so an id is never
+    reused while its entry exists. The newest entry is kept even when it exceeds the byte
+    budget (the caller holds it anyway)."""
+    key = (kind, id(grid), goals.tobytes())
     with _MATRIX_LOCK:
         entry = _MATRIX_CACHE.get(key)
         if entry is not None and entry[0] is grid:
             _MATRIX_CACHE.move_to_end(key)
             return entry[1]
-    table = grid.distance_matrix(goals)
-    table.setflags(write=False)
+    table = build()
     with _MATRIX_LOCK:
         _MATRIX_CACHE[key] = (grid, table)
         while len(_MATRIX_CACHE) > _MATRIX_CACHE_ENTRIES or (
@@ -165,6 +185,24 @@ def _goal_matrix(grid: GridMap, goals: np.ndarray) -> np.ndarray:
                 and sum(t.nbytes for _, t in _MATRIX_CACHE.values()) > _MATRIX_CACHE_BYTES):
             _MATRIX_CACHE.popitem(last=False)
     return table
+
+
+def _goal_matrix(grid: GridMap, goals: np.ndarray) -> np.ndarray:
+    """Read-only ``(agents, cells)`` int32 BFS distances to ``goals`` on ``grid`` (LRU-cached)."""
+    def build() -> np.ndarray:
+        table = grid.distance_matrix(goals)
+        table.setflags(write=False)
+        return table
+    return _cached("int32", grid, goals, build)
+
+
+def _goal_rows(grid: GridMap, goals: np.ndarray) -> DistanceRows:
+    """Read-only compact :class:`DistanceRows` to ``goals`` on ``grid`` (LRU-cached)."""
+    def build() -> DistanceRows:
+        rows = grid.distance_rows(goals)
+        rows.table.setflags(write=False)
+        return rows
+    return _cached("rows", grid, goals, build)
 
 
 def _as_cells(values: np.ndarray, label: str) -> np.ndarray:

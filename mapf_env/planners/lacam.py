@@ -218,7 +218,7 @@ class _Search:
         self.stats = stats
         self.n = instance.num_agents
         self.goals = instance.goals
-        self.dist = instance.heuristics()
+        self.dist = instance.goal_distances().table  # compact rows (uint16 on these maps)
         self.neighbors = instance.grid.neighbors
         self.tree = _Tree(self.n)
         self.explored: dict[bytes, int] = {}

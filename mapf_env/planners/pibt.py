@@ -51,6 +51,7 @@ from __future__ import annotations
 import numba as nb
 import numpy as np
 
+from mapf_env.core.distance import DistanceRows
 from mapf_env.types import NUM_ACTIONS, UNREACHABLE
 
 __all__ = ["PIBTScratch", "greedy_preferences", "init_priorities", "moves_to_actions",
@@ -324,7 +325,8 @@ _NO_DIST = np.zeros((1, 1), dtype=np.int32)
 
 def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
               priorities: np.ndarray, *, swap: bool = False,
-              goal_dist: np.ndarray | None = None, dist_row: np.ndarray | None = None,
+              goal_dist: np.ndarray | DistanceRows | None = None,
+              dist_row: np.ndarray | None = None,
               preset: np.ndarray | None = None, scratch: PIBTScratch | None = None,
               out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
     """One PIBT step (module docstring): ``(next_cells, ok)``.
@@ -335,7 +337,8 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
         prefs: ``(N, 5)`` float64 preferences, higher = preferred, ``-inf`` = forbidden.
         priorities: ``(N,)`` float, higher decides first (ties by agent id).
         swap: lacam3's swap operation; needs ``goal_dist``.
-        goal_dist: ``(R, cells)`` distances to the goals; ``dist_row[i]`` picks agent ``i``'s
+        goal_dist: ``(R, cells)`` distances to the goals (any integer type, or a
+            :class:`~mapf_env.core.distance.DistanceRows`); ``dist_row[i]`` picks agent ``i``'s
             row (default ``arange(N)``, one row per agent).
         preset: ``(N,)`` int32 fixed next cells (-1 = free), for LaCAM's constraints.
         scratch: reusable work arrays (:class:`PIBTScratch`).
@@ -349,6 +352,7 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
                              "to goals); pass swap=False for preferences alone")
         if dist_row is None:
             dist_row = np.arange(num_agents, dtype=np.int32)
+        goal_dist = _table(goal_dist)[0]
     else:
         goal_dist = _NO_DIST
         dist_row = np.zeros(num_agents, dtype=np.int32)
@@ -367,8 +371,19 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
     return nxt, bool(ok)
 
 
+def _table(goal_dist):
+    """``(rows, sentinel)`` of a distance argument: a :class:`DistanceRows` store, or an array
+    (int32/int64 rows use ``UNREACHABLE``; narrower types their largest value)."""
+    if isinstance(goal_dist, DistanceRows):
+        return goal_dist.table, goal_dist.unreachable
+    table = np.asarray(goal_dist)
+    if table.dtype.itemsize >= 4 and table.dtype.kind == "i":
+        return table, int(UNREACHABLE)
+    return table, int(np.iinfo(table.dtype).max)
+
+
 @nb.njit(cache=True, nogil=True)
-def _greedy_kernel(neighbors, cells, goal_dist, dist_row, noise, out):
+def _greedy_kernel(neighbors, cells, goal_dist, dist_row, noise, unreachable, out):
     for i in range(cells.shape[0]):
         row = dist_row[i]
         for a in range(NUM_ACTIONS):
@@ -377,17 +392,19 @@ def _greedy_kernel(neighbors, cells, goal_dist, dist_row, noise, out):
                 out[i, a] = -np.inf
                 continue
             d = goal_dist[row, c]
-            out[i, a] = -np.inf if d >= UNREACHABLE else -(d + noise[i, a])
+            out[i, a] = -np.inf if d >= unreachable else -(d + noise[i, a])
 
 
-def greedy_preferences(neighbors: np.ndarray, cells: np.ndarray, goal_dist: np.ndarray,
+def greedy_preferences(neighbors: np.ndarray, cells: np.ndarray,
+                       goal_dist: np.ndarray | DistanceRows,
                        dist_row: np.ndarray | None = None, *,
                        rng: np.random.Generator | None = None,
                        out: np.ndarray | None = None) -> np.ndarray:
     """Distance-greedy preferences: ``-(distance to goal + u)`` with ``u`` uniform in [0, 1)
     drawn from ``rng`` (the tie-breaking of PIBT/lacam3; without ``rng`` no noise, ties in
     action order). A cell that is closer to the goal is always preferred; moves into walls and
-    cells that cannot reach the goal are ``-inf``."""
+    cells that cannot reach the goal are ``-inf``. ``goal_dist``: int32 rows with
+    ``UNREACHABLE``, a compact :class:`~mapf_env.core.distance.DistanceRows` or its table."""
     cells = np.ascontiguousarray(cells, dtype=np.int32)
     num_agents = cells.shape[0]
     if dist_row is None:
@@ -396,7 +413,9 @@ def greedy_preferences(neighbors: np.ndarray, cells: np.ndarray, goal_dist: np.n
              else np.zeros((num_agents, NUM_ACTIONS)))
     if out is None:
         out = np.empty((num_agents, NUM_ACTIONS), dtype=np.float64)
-    _greedy_kernel(neighbors, cells, goal_dist, np.asarray(dist_row, dtype=np.int32), noise, out)
+    table, unreachable = _table(goal_dist)
+    _greedy_kernel(neighbors, cells, table, np.asarray(dist_row, dtype=np.int32), noise,
+                   unreachable, out)
     return out
 
 

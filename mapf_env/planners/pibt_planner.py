@@ -62,7 +62,7 @@ class PIBTPlanner:
         rng = np.random.default_rng(seed)
         grid = instance.grid
         n = instance.num_agents
-        dist = instance.heuristics()
+        dist = instance.goal_distances()
         lengths = instance.shortest_path_lengths()
         stats.lower_bound = int(lengths.sum())
         limit = self.max_steps if self.max_steps is not None else max(

@@ -6,11 +6,12 @@ goals), builds distance-greedy preferences and runs the PIBT step kernel
 so the env executes every move exactly. Priorities follow PIBT (+1 per step away from the goal,
 back to the initial fractional tie-breaker on the goal) and live per agent name for the whole
 episode, which is what PIBT's progress argument needs and what lifelong operation needs: when an
-agent's goal changes it simply gets new preferences (its distance row is refilled by one BFS,
-from the grid's distance cache when present); nothing is replanned.
+agent's goal changes it simply gets new preferences (its distance row is refilled by BFS);
+nothing is replanned.
 
-Memory: one int32 distance row per agent (``agents x cells``), refreshed only for agents whose
-goal changed. ``needs_observations = False``: the policy never reads observation windows.
+Memory: one compact distance row per agent (:class:`~mapf_env.core.distance.DistanceRows`,
+``agents x cells`` uint16 on grids of at most 65,535 cells), refilled only for agents whose goal
+changed, all of a step's changed rows in one numba call. ``needs_observations = False``: the policy never reads observation windows.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from mapf_env.core.distance import DistanceRows
 from mapf_env.planners.pibt import (
     PIBTScratch,
     greedy_preferences,
@@ -52,8 +54,7 @@ class PIBTPolicy:
         self._rng = np.random.default_rng(seed)
         self._agents: list[str] = []
         self._index: dict[str, int] = {}
-        self._goals = np.zeros(0, dtype=np.int32)
-        self._dist = np.zeros((0, 0), dtype=np.int32)
+        self._dist: DistanceRows | None = None
         self._priorities = np.zeros(0, dtype=np.float64)
         self._grid: Any = None
         self._scratch: PIBTScratch | None = None
@@ -72,22 +73,20 @@ class PIBTPolicy:
         self._index = {a: i for i, a in enumerate(self._agents)}
         self._grid = instance.grid
         n = len(self._agents)
-        self._goals = np.full(n, -1, dtype=np.int32)
-        self._dist = np.empty((n, instance.grid.num_cells), dtype=np.int32)
+        self._dist = DistanceRows(instance.grid.neighbors, n)
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
         """Distance rows and initial priorities for agents whose goal changed."""
-        changed = np.flatnonzero(self._goals[rows] != goals)
-        for k in changed.tolist():
-            r = int(rows[k])
-            self._dist[r] = self._grid.distances(int(goals[k]))
-            self._goals[r] = goals[k]
-            if self._fresh[r]:  # PIBT's initial tie-breaker: distance / cells
-                d = self._dist[r, cells[k]]
-                self._priorities[r] = init_priorities(np.array([d]), self._grid.num_cells)[0]
-                self._fresh[r] = False
+        assert self._dist is not None
+        changed = self._dist.assign(goals, rows)  # positions k whose slot rows[k] was refilled
+        fresh = changed[self._fresh[rows[changed]]]
+        if fresh.size:  # PIBT's initial tie-breaker: distance / cells
+            slots = rows[fresh]
+            d = self._dist.lookup(slots, cells[fresh])
+            self._priorities[slots] = init_priorities(d, self._grid.num_cells)
+            self._fresh[slots] = False
 
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         """One action per agent in ``observations`` (agents no longer on the map wait)."""
@@ -102,6 +101,7 @@ class PIBTPolicy:
         update_priorities(priorities, cells == instance.goals)
         self._priorities[rows] = priorities
         neighbors = instance.grid.neighbors
+        assert self._dist is not None
         prefs = greedy_preferences(neighbors, cells, self._dist, rows, rng=self._rng)
         if self._scratch is None or not self._scratch.fits(neighbors.shape[0], len(agents)):
             self._scratch = PIBTScratch(neighbors.shape[0], len(agents))
@@ -112,3 +112,4 @@ class PIBTPolicy:
             return dict(zip(agents, values, strict=True))
         row = {agent: i for i, agent in enumerate(agents)}
         return {agent: values[row[agent]] if agent in row else 0 for agent in observations}
+
