@@ -70,6 +70,7 @@ class MAPFAECEnv(AECEnv):
         self.state_space = parallel.state_space
         self._has_reset = False
         self._has_updated = False
+        self._slow = True   # step() takes _step_slow (module comment at reset)
 
     # -- spaces and read-outs of the core --------------------------------------------------------
     def observation_space(self, agent: str):
@@ -104,11 +105,15 @@ class MAPFAECEnv(AECEnv):
         self.parallel.build_observations = value
 
     # -- episode --------------------------------------------------------------------------------
+    # The per-turn path is ``last`` + ``step``'s fast branch: one flag test, the bounds check,
+    # a list store and the next agent. Everything rarer (before reset, no agents left, dead
+    # steps, the first turn of a cycle, which clears ``rewards``) takes ``_step_slow``;
+    # ``_slow`` says when. The actions of a cycle go into a list in turn order and from there
+    # straight into the core's action buffer (``MAPFParallelEnv._advance``), with no dict.
     def reset(self, seed: int | None = None, options: dict[str, Any] | None = None) -> None:
         self._has_reset = self._has_updated = True
         self._observations, self.infos = self.parallel.reset(seed=seed, options=options)
         self.agents = self.parallel.agents[:]
-        self._actions: dict[str, Any] = dict.fromkeys(self.agents)
         self._start_cycle(self.agents)
         self.terminations = dict.fromkeys(self.agents, False)
         self.truncations = dict.fromkeys(self.agents, False)
@@ -118,9 +123,15 @@ class MAPFAECEnv(AECEnv):
         self._dead = 0
 
     def _start_cycle(self, order: list[str]) -> None:
+        core = self.parallel
         self._order = order
+        # where the cycle's actions go in the core's buffer (None: every agent, in order)
+        self._rows = (None if len(order) == len(core.possible_agents) else
+                      np.fromiter(map(core._index.__getitem__, order), dtype=np.int64, count=len(order)))
+        self._acts = [0] * len(order)
         self._last = len(order) - 1
         self._turn = 0
+        self._slow = True
         self.agent_selection = order[0]
 
     def observe(self, agent: str) -> Any:
@@ -134,6 +145,22 @@ class MAPFAECEnv(AECEnv):
                 self.terminations[agent], self.truncations[agent], self.infos[agent])
 
     def step(self, action: Any) -> None:
+        if self._slow:
+            self._step_slow(action)
+            return
+        self._has_updated = True
+        if action.__class__ is not int or not 0 <= action < NUM_ACTIONS:
+            action = self._check_action(self.agent_selection, action)
+        turn = self._turn
+        self._acts[turn] = action
+        if turn == self._last:
+            self._end_cycle()
+            return
+        turn += 1
+        self._turn = turn
+        self.agent_selection = self._order[turn]
+
+    def _step_slow(self, action: Any) -> None:
         if not self._has_reset:
             EnvLogger.error_step_before_reset()
         self._has_updated = True
@@ -145,21 +172,20 @@ class MAPFAECEnv(AECEnv):
             if action is not None:
                 raise InvalidActionError(f"expected None as the action of {agent}, which "
                                          f"has terminated or been truncated, found {action!r}")
-            del self._actions[agent]
             self._dead -= 1
             self._was_dead_step(action)
             return
+        # the first turn of a cycle
         if action.__class__ is not int or not 0 <= action < NUM_ACTIONS:
             action = self._check_action(agent, action)
-        self._actions[agent] = action
-        turn = self._turn
-        if turn == self._last:
+        self._acts[0] = action
+        if self._last == 0:
             self._end_cycle()
             return
-        if turn == 0:
-            self.rewards = dict.fromkeys(self.rewards, 0)
-        self._turn = turn + 1
-        self.agent_selection = self._order[turn + 1]
+        self.rewards = dict.fromkeys(self.rewards, 0)
+        self._slow = False
+        self._turn = 1
+        self.agent_selection = self._order[1]
 
     def _check_action(self, agent: str, action: Any) -> Any:
         if action is not None and self.parallel.action_space(agent).contains(action):
@@ -169,7 +195,13 @@ class MAPFAECEnv(AECEnv):
 
     def _end_cycle(self) -> None:
         core = self.parallel
-        obs, rewards, terminations, truncations, infos = core.step(self._actions)
+        buf = core._actions[0]
+        if self._rows is None:
+            buf[:] = self._acts
+        else:   # agents removed earlier wait (they are inactive)
+            buf[:] = 0
+            buf[self._rows] = self._acts
+        obs, rewards, terminations, truncations, infos = core._advance()
         self._observations = obs
         self.terminations, self.truncations, self.infos = terminations, truncations, infos
         self.rewards = rewards
@@ -180,6 +212,7 @@ class MAPFAECEnv(AECEnv):
         else:  # the ended agents follow the live ones, sorted by name as parallel_to_aec does
             alive = set(live)
             self.agents = live + sorted((a for a in obs if a not in alive), key=str)
+        self._slow = True   # dead steps, or the next cycle's first turn
         if live:
             self._start_cycle(live)
         self._dead = len(self.agents) - len(live)   # the core's live agents are never ended

@@ -242,7 +242,7 @@ def refresh_tables(goals, neighbors, table_goal, scratch, height, width, radius,
         g = goals[e, i]
         if table_goal[e, i] == g:
             continue
-        bfs_fill(neighbors, g, scratch)
+        bfs_fill(neighbors, np.int64(g), scratch)
         row = e * num_agents + i
         for a in range(height):
             for b in range(width):

@@ -488,8 +488,13 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         if not self.agents:
             raise ResetNeeded("step() called without live agents (the episode is over, or "
                               "reset() was never called); call reset()")
-        world = self._world
         self._fill_actions(actions)
+        return self._advance()
+
+    def _advance(self) -> tuple[dict, dict, dict, dict, dict]:
+        """:meth:`step` once ``self._actions`` holds the actions (the native AEC env fills it
+        itself, skipping the dict)."""
+        world = self._world
         live_before = self.agents
         remove = self.config.remove_on_goal
         world.max_cycles = self._max_cycles
@@ -526,7 +531,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
 
     def _flags(self, names: list[AgentID], flags: np.ndarray,
                idx: list[int] | None) -> dict[AgentID, bool]:
-        if not flags.any():
+        if not np.count_nonzero(flags):   # a third of ``flags.any()``'s cost on small arrays
             return self._all_false.copy() if idx is None else dict.fromkeys(names, False)
         return dict(zip(names, self._values(flags.tolist(), idx), strict=True))
 
