@@ -57,7 +57,7 @@ def bfs_fill(neighbors: np.ndarray, source: int, out: np.ndarray) -> None:
 def bfs_fill_many(neighbors: np.ndarray, sources: np.ndarray, out: np.ndarray) -> None:
     """Row ``k`` of ``out`` (shape ``(len(sources), cells)``) gets the distances from ``sources[k]``."""
     for k in range(sources.shape[0]):
-        bfs_fill(neighbors, sources[k], out[k])
+        bfs_fill(neighbors, np.int64(sources[k]), out[k])
 
 
 @nb.njit(cache=True, nogil=True)

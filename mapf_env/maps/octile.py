@@ -71,7 +71,7 @@ def octile_dijkstra(neighbors8: np.ndarray, costs: np.ndarray, source: int, out:
     keys = np.empty(capacity, np.float64)
     items = np.empty(capacity, np.int32)
     out[source] = 0.0
-    size = heap_push(keys, items, 0, 0.0, source)
+    size = heap_push(keys, items, np.int64(0), 0.0, source)
     while size > 0:
         dist = keys[0]
         cell, size = heap_pop(keys, items, size)
@@ -83,7 +83,7 @@ def octile_dijkstra(neighbors8: np.ndarray, costs: np.ndarray, source: int, out:
                 cand = dist + costs[k]
                 if cand < out[nxt]:
                     out[nxt] = cand
-                    size = heap_push(keys, items, size, cand, nxt)
+                    size = heap_push(keys, items, size, cand, np.int64(nxt))
 
 
 @nb.njit(cache=True, nogil=True)
@@ -117,12 +117,12 @@ def astar_one(neighbors8: np.ndarray, costs: np.ndarray, width: int, s: int, t: 
         return 0.0
     g[s] = 0.0
     tag[s] = query
-    size = heap_push(keys, items, 0, _octile_heuristic(s, t, width), s)
+    size = heap_push(keys, items, np.int64(0), _octile_heuristic(s, t, width), s)
     while size > 0:
         f = keys[0]
         cell, size = heap_pop(keys, items, size)
         dist = g[cell]
-        if f > dist + _octile_heuristic(cell, t, width) + 1e-9:
+        if f > dist + _octile_heuristic(np.int64(cell), t, width) + 1e-9:
             continue  # stale entry: the cell was reached more cheaply since
         if cell == t:
             return dist
@@ -133,10 +133,10 @@ def astar_one(neighbors8: np.ndarray, costs: np.ndarray, width: int, s: int, t: 
                 if tag[nxt] != query or cand < g[nxt]:
                     tag[nxt] = query
                     g[nxt] = cand
-                    hn = _octile_heuristic(nxt, t, width)
+                    hn = _octile_heuristic(np.int64(nxt), t, width)
                     # ties on f go to the node nearer the goal (a 1e-13 * h nudge, far below
                     # the 1e-9 stale tolerance and the smallest difference of two path costs)
-                    size = heap_push(keys, items, size, cand + hn + _TIE * hn, nxt)
+                    size = heap_push(keys, items, size, cand + hn + _TIE * hn, np.int64(nxt))
     return np.inf
 
 

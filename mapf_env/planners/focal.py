@@ -176,14 +176,14 @@ def focal_run(neighbors, h, start: int, goal: int, me: int, w: float, lower: int
             return NO_PATH
         if pos_cell.shape[0] > 0 and pos_cell[0] >= 0 and pos_cell[0] != start:
             return NO_PATH
-        if blocked(cons, slot_cell, slot_first, nxt, start, start, 0):
+        if blocked(cons, slot_cell, slot_first, nxt, start, start, np.int64(0)):
             return NO_PATH
         f0 = max(h[start], earliest)
         if f0 > length_max:
             return NO_PATH
         conf0 = 0
         if start == goal and earliest == 0:
-            conf0 = cat_future(cat_start, cat_data, me, goal, 0)
+            conf0 = cat_future(cat_start, cat_data, me, goal, np.int64(0))
         meta[_FMIN] = f0
         meta[_BOUND] = _bound(w, f0, lower)
         key0 = 2 * (min(0, horizon) * num_cells + start)
@@ -241,7 +241,7 @@ def focal_run(neighbors, h, start: int, goal: int, me: int, w: float, lower: int
             f = nt + (hv if hv > rest else rest)
             if f > length_max:
                 continue
-            if blocked(cons, slot_cell, slot_first, nxt, cell, v, nt):
+            if blocked(cons, slot_cell, slot_first, nxt, np.int64(cell), np.int64(v), nt):
                 continue
             conf = base_conf + cat_cost(cat_start, cat_data, goal_time, goal_agent, me, cell, v, nt)
             if v == goal and nt >= earliest:

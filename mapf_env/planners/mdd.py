@@ -30,7 +30,7 @@ def build_mdd_levels(neighbors, h, start: int, goal: int, cost: int, cons, slot_
     num_cells = neighbors.shape[0]
     level_start = np.zeros(cost + 2, dtype=np.int64)
     if (earliest > cost or cost > length_max or earliest >= INF_TIME or h[start] > cost
-            or _blocked(cons, slot_cell, slot_first, nxt, start, start, 0)
+            or _blocked(cons, slot_cell, slot_first, nxt, start, start, np.int64(0))
             or (pos_cell.shape[0] > 0 and pos_cell[0] >= 0 and pos_cell[0] != start)):
         return level_start, np.zeros(0, dtype=np.int32)
     cap = 64
@@ -51,13 +51,14 @@ def build_mdd_levels(neighbors, h, start: int, goal: int, cost: int, cons, slot_
                 hv = h[v]
                 if hv >= UNREACHABLE or nt + max(hv, earliest - nt) > cost:
                     continue
-                if _blocked(cons, slot_cell, slot_first, nxt, u, v, nt):
+                if _blocked(cons, slot_cell, slot_first, nxt, np.int64(u), np.int64(v), nt):
                     continue
                 seen[v] = nt
                 if count == cap:
                     cap *= 2
                     grown = np.empty(cap, dtype=np.int32)
-                    grown[:count] = buf[:count]
+                    for k in range(count):   # not a slice assignment: see sipp_search
+                        grown[k] = buf[k]
                     buf = grown
                 buf[count] = v
                 count += 1
@@ -77,7 +78,7 @@ def build_mdd_levels(neighbors, h, start: int, goal: int, cost: int, cons, slot_
             for a in range(neighbors.shape[1]):
                 v = neighbors[u, a]
                 if v >= 0 and seen[v] == mark_next and not _blocked(
-                        cons, slot_cell, slot_first, nxt, u, v, t + 1):
+                        cons, slot_cell, slot_first, nxt, np.int64(u), np.int64(v), t + 1):
                     keep[i] = True
                     break
         for i in range(level_start[t], level_start[t + 1]):

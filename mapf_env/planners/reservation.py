@@ -98,10 +98,11 @@ def _set_path(ent, head, agent_head, free_stack, meta, agent, path, end_time):
         while j + 1 < length and path[j + 1] == cell:
             j += 1
         end = j + 1 if j + 1 < length else end_time
-        _push_entry(ent, head, agent_head, free_stack, meta, agent, cell, KIND_STAY, i, end)
+        _push_entry(ent, head, agent_head, free_stack, meta, agent, np.int64(cell),
+                    np.int64(KIND_STAY), np.int64(i), np.int64(end))
         if j + 1 < length:
-            _push_entry(ent, head, agent_head, free_stack, meta, agent, path[j + 1], KIND_MOVE,
-                        j + 1, cell)
+            _push_entry(ent, head, agent_head, free_stack, meta, agent, np.int64(path[j + 1]),
+                        np.int64(KIND_MOVE), np.int64(j + 1), np.int64(cell))
         i = j + 1
 
 

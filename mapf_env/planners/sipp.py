@@ -147,7 +147,7 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                 holding = max(holding, ent[e, E_B])
             e = ent[e, E_NEXT]
         num_iv, num_compact = load_cell(start, ent, head, role, cells, stamp, iv_lo, iv_hi,
-                                         iv_best, 0, compact, 0, scratch)
+                                         iv_best, np.int64(0), compact, np.int64(0), scratch)
         if num_iv == 0 or iv_lo[0] > 0:
             return SIPP_NO_PATH, pool, heap_keys, heap_nodes
         pool[0, _CELL] = start
@@ -156,8 +156,9 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
         pool[0, _CONF] = 0
         pool[0, _PARENT] = -1
         iv_best[0] = 0
-        meta[_M_SIZE] = heap_push(heap_keys, heap_nodes, 0,
-                                  _key(max(h[start], holding), 0, h[start]), 0)
+        meta[_M_SIZE] = heap_push(heap_keys, heap_nodes, np.int64(0),
+                                  _key(max(h[start], holding), np.int64(0), h[start]),
+                                  np.int64(0))
         meta[_M_GENERATED] = 1
         meta[_M_NUM_IV] = num_iv
         meta[_M_NUM_COMPACT] = num_compact
@@ -199,7 +200,8 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
             if y < 0:
                 continue
             if cells[y, C_STAMP] != stamp:
-                num_iv, num_compact = load_cell(y, ent, head, role, cells, stamp, iv_lo, iv_hi,
+                num_iv, num_compact = load_cell(np.int64(y), ent, head, role, cells, stamp,
+                                                 iv_lo, iv_hi,
                                                  iv_best, num_iv, compact, num_compact,
                                                  scratch)
             first_iv = cells[y, C_IV_FIRST]
@@ -212,13 +214,13 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                     break
                 arrive = max(t + 1, y_lo)
                 latest = min(x_end, y_hi - 1)
-                while arrive <= latest and moves_into(cells, compact, x, True, arrive, y) > 0:
+                while arrive <= latest and moves_into(cells, compact, x, np.bool_(True), arrive, y) > 0:
                     arrive += 1  # a hard agent comes the other way: wait a step
                 if arrive > latest:
                     continue
                 new_conf = (conf + soft_stays(cells, compact, x, t + 1, arrive - 1)
                             + soft_stays(cells, compact, y, arrive, arrive)
-                            + moves_into(cells, compact, x, False, arrive, y))
+                            + moves_into(cells, compact, x, np.bool_(False), arrive, y))
                 best = iv_best[j]
                 if best >= 0 and (pool[best, _T] < arrive
                                   or (pool[best, _T] == arrive and pool[best, _CONF] <= new_conf)):
@@ -228,15 +230,21 @@ def sipp_search(neighbors, h, start, goal, ent, head, role, cells, stamp, iv_lo,
                     meta[_M_EXPANDED] = expanded
                     return SIPP_NODE_LIMIT, pool, heap_keys, heap_nodes
                 if generated == cap:
+                    # element loops, not slice assignments: numba would compile the shape
+                    # check's error message (string formatting) into the kernel, seconds of a
+                    # fresh install's first run
                     cap *= 2
                     grown = np.empty((cap, 5), dtype=np.int32)
-                    grown[:generated] = pool[:generated]
+                    for k in range(generated):
+                        for c in range(5):
+                            grown[k, c] = pool[k, c]
                     pool = grown
                     grown_keys = np.empty(cap, dtype=np.int64)
-                    grown_keys[:size] = heap_keys[:size]
-                    heap_keys = grown_keys
                     grown_nodes = np.empty(cap, dtype=np.int32)
-                    grown_nodes[:size] = heap_nodes[:size]
+                    for k in range(size):
+                        grown_keys[k] = heap_keys[k]
+                        grown_nodes[k] = heap_nodes[k]
+                    heap_keys = grown_keys
                     heap_nodes = grown_nodes
                 new = generated
                 generated += 1

@@ -31,7 +31,7 @@ def earliest_arrivals(neighbors, start: int, cons, slot_cell, slot_first, nxt,
     """
     num_cells = neighbors.shape[0]
     first = np.full(num_cells, INF_TIME, dtype=np.int64)
-    if blocked(cons, slot_cell, slot_first, nxt, start, start, 0):
+    if blocked(cons, slot_cell, slot_first, nxt, start, start, np.int64(0)):
         return first
     is_stop = np.zeros(num_cells, dtype=np.bool_)
     remaining = 0
@@ -43,7 +43,7 @@ def earliest_arrivals(neighbors, start: int, cons, slot_cell, slot_first, nxt,
     heap_t = np.empty(4 * num_cells + 4, dtype=np.int64)
     heap_c = np.empty(4 * num_cells + 4, dtype=np.int64)
     first[start] = 0
-    size = heap_push(heap_t, heap_c, 0, np.int64(0), np.int64(start))
+    size = heap_push(heap_t, heap_c, np.int64(0), np.int64(0), np.int64(start))
     while size > 0:
         t = heap_t[0]
         u, size = heap_pop(heap_t, heap_c, size)
@@ -63,7 +63,7 @@ def earliest_arrivals(neighbors, start: int, cons, slot_cell, slot_first, nxt,
             v = neighbors[u, a]
             if v < 0 or done[v]:
                 continue
-            arrive = next_entry(cons, slot_cell, slot_first, nxt, u, v, t + 1)
+            arrive = next_entry(cons, slot_cell, slot_first, nxt, u, np.int64(v), t + 1)
             if arrive <= horizon and arrive < first[v] and size < heap_t.shape[0]:
                 first[v] = arrive
                 size = heap_push(heap_t, heap_c, size, arrive, np.int64(v))

@@ -98,7 +98,7 @@ def node_pop(heap, nodes, meta) -> int:
     meta[HEAP_SIZE] = size
     if size > 0:
         heap[0] = heap[size]
-        _sift_down(heap, nodes, size, 0, meta[DEEP] != 0)
+        _sift_down(heap, nodes, size, np.int64(0), meta[DEEP] != 0)
     nodes[top, HPOS] = -1
     return top
 
@@ -108,7 +108,7 @@ def reorder_deep_first(heap, nodes, meta) -> None:
     meta[DEEP] = 1
     size = meta[HEAP_SIZE]
     for pos in range(size // 2 - 1, -1, -1):
-        _sift_down(heap, nodes, size, pos, True)
+        _sift_down(heap, nodes, size, pos, np.bool_(True))
 
 
 @nb.njit(cache=True, nogil=True, inline="always")

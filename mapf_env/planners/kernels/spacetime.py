@@ -82,17 +82,18 @@ def astar_run(neighbors, h, start: int, goal: int, me: int,
             return NO_PATH
         if pos_cell.shape[0] > 0 and pos_cell[0] >= 0 and pos_cell[0] != start:
             return NO_PATH
-        if blocked(cons, slot_cell, slot_first, nxt, start, start, 0):
+        if blocked(cons, slot_cell, slot_first, nxt, start, start, np.int64(0)):
             return NO_PATH
         f0 = max(h[start], earliest)
         if f0 > length_max:
             return NO_PATH
         conf0 = 0
         if start == goal and earliest == 0:
-            conf0 = cat_future(cat_start, cat_data, me, goal, 0)
+            conf0 = cat_future(cat_start, cat_data, me, goal, np.int64(0))
         key0 = 2 * (min(0, horizon) * num_cells + start)
         slot0 = -hash_find(hkeys, hstamp, stamp, key0) - 1
-        j = _new_node(nodes, meta, hkeys, hvals, hstamp, slot0, key0, start, 0, -1, conf0, f0)
+        j = _new_node(nodes, meta, hkeys, hvals, hstamp, slot0, key0, start, np.int64(0),
+                      np.int64(-1), conf0, f0)
         node_push(heap, nodes, meta, j)
     steps = 0
     while meta[HEAP_SIZE] > 0:
@@ -129,7 +130,7 @@ def astar_run(neighbors, h, start: int, goal: int, me: int,
             f = nt + (hv if hv > rest else rest)
             if f > length_max:
                 continue
-            if blocked(cons, slot_cell, slot_first, nxt, cell, v, nt):
+            if blocked(cons, slot_cell, slot_first, nxt, np.int64(cell), np.int64(v), nt):
                 continue
             conf = base_conf + cat_cost(cat_start, cat_data, goal_time, goal_agent, me, cell, v, nt)
             if v == goal and nt >= earliest:
@@ -147,12 +148,14 @@ def astar_run(neighbors, h, start: int, goal: int, me: int,
                         nodes[j, PAR] = i
                         nodes[j, F] = f
                         meta[GENERATED] += 1
-                        sift_up(heap, nodes, nodes[j, HPOS], meta[DEEP] != 0)
+                        sift_up(heap, nodes, np.int64(nodes[j, HPOS]), meta[DEEP] != 0)
                     else:  # closed: a new node, so that the old one's descendants stay consistent
-                        j = _new_node(nodes, meta, hkeys, hvals, hstamp, s, key, v, nt, i, conf, f)
+                        j = _new_node(nodes, meta, hkeys, hvals, hstamp, s, key, np.int64(v), nt,
+                                      np.int64(i), conf, f)
                         node_push(heap, nodes, meta, j)
                 continue
-            j = _new_node(nodes, meta, hkeys, hvals, hstamp, -s - 1, key, v, nt, i, conf, f)
+            j = _new_node(nodes, meta, hkeys, hvals, hstamp, -s - 1, key, np.int64(v), nt, np.int64(i),
+                          conf, f)
             node_push(heap, nodes, meta, j)
     return NO_PATH
 
