@@ -6,6 +6,11 @@ States, moves, constraints, the goal rules and the merge horizon are those of
 :mod:`mapf_env.planners.astar`. Two lists: OPEN holds every generated, unexpanded node ordered by
 ``f = t + h``; FOCAL holds the open nodes with ``f <= floor(w * max(f_min, lower))``, ordered by
 collisions with the other agents' paths (the conflict-avoidance table), then ``f``, then deeper.
+A path's collisions are those of its steps up to its arrival: other agents' later visits to
+the goal are not charged (as in the authors' EECBS; the high level resolves them as target
+conflicts). Charging them made the search sweep the bounded region for an arrival after every
+such visit: on even-1..3 of warehouse-10-20-10-2-1 at N = 200, 0.74-1.25 M low-level
+expansions in all against 0.27-0.30 M without, for 44-45 CT splits against 34-41.
 ``f_min`` is the smallest ``f`` in OPEN and ``lower`` a lower bound the caller already knows (the
 agent's bound at the parent CT node: its constraints are a subset, so its optimum is no larger).
 The search expands the top of FOCAL; a goal popped from FOCAL is returned with the lower bound
@@ -42,7 +47,7 @@ from mapf_env.planners.base import Deadline
 from mapf_env.planners.constraints import EDGE, INF_TIME, VERTEX
 from mapf_env.planners.kernels.constraint_index import blocked, index_constraints
 from mapf_env.planners.kernels.nodes import hash_find
-from mapf_env.planners.kernels.occupancy import cat_cost, cat_future
+from mapf_env.planners.kernels.occupancy import cat_cost
 from mapf_env.planners.kernels.spacetime import FOUND, NEED_HASH, NEED_NODES, NO_PATH, PAUSED
 from mapf_env.types import UNREACHABLE
 
@@ -182,8 +187,6 @@ def focal_run(neighbors, h, start: int, goal: int, me: int, w: float, lower: int
         if f0 > length_max:
             return NO_PATH
         conf0 = 0
-        if start == goal and earliest == 0:
-            conf0 = cat_future(cat_start, cat_data, me, goal, 0)
         meta[_FMIN] = f0
         meta[_BOUND] = _bound(w, f0, lower)
         key0 = 2 * (min(0, horizon) * num_cells + start)
@@ -243,9 +246,8 @@ def focal_run(neighbors, h, start: int, goal: int, me: int, w: float, lower: int
                 continue
             if blocked(cons, slot_cell, slot_first, nxt, cell, v, nt):
                 continue
+            # steps only: later visits of others to the goal are not charged (module docstring)
             conf = base_conf + cat_cost(cat_start, cat_data, goal_time, goal_agent, me, cell, v, nt)
-            if v == goal and nt >= earliest:
-                conf += cat_future(cat_start, cat_data, me, goal, nt)
             key = 2 * ((nt if nt < horizon else horizon) * num_cells + v) + (v == goal and cell == goal)
             s = hash_find(hkeys, hstamp, stamp, key)
             if s >= 0:

@@ -9,7 +9,7 @@ it prefers fewer collisions with the other agents' paths.
 
 * ``g(N)``: its sum of costs; ``lb(N) = sum_i lb_i``; ``f(N) = lb(N) + h(N)``, a lower bound on
   the cost of every solution below ``N`` (``h`` is the admissible path-max from the parent);
-* ``d(N)``: its number of conflicts (distance to go);
+* ``d(N)``: its number of agent pairs in conflict (distance to go);
 * ``f^(N) = g(N) + h^(N)``: the inadmissible estimate, ``h^ = d * c`` with ``c`` learned online
   (global errors, as EECBS's default): after each expansion with children, the best child (by
   ``f^``, then ``d``) gives a cost error ``g(child) - g(N)`` and a distance error
@@ -24,7 +24,7 @@ bypassed paths are checked against the node's bounds), so whichever node is chos
 ``g <= w * LB <= w * optimal``; a chosen node without conflicts is returned, and the result's
 ``stats.lower_bound`` is ``LB`` (``stats.extra["suboptimality_bound"] = SOC / LB <= w``).
 
-**Bypass** (nodes chosen from FOCAL or OPEN): a child with ``g <= w * LB``, fewer conflicts and
+**Bypass** (nodes chosen from FOCAL or OPEN): a child with ``g <= w * LB``, fewer conflicting pairs and
 every new path within ``w`` of the node's bound for that agent gives its paths to the node, which
 is split again at once. **Conflicts** are classified with MDDs only where one of the two paths is
 at its lower bound (elsewhere the class is unknown), and rectangle reasoning is used only where
@@ -110,13 +110,27 @@ class EECBSSearch:
         return None if result.path is None else (result.path, lb)
 
     # -- lists --------------------------------------------------------------------------------
+    def _distance(self, node: CTNode) -> int:
+        """``d(N)``: the number of agent pairs in conflict (the authors' distance to go)."""
+        c = node.conflicts
+        if c is None or not len(c):
+            return 0
+        cached = node.data.get("d")
+        if cached is not None and cached[0] is c:
+            return cached[1]
+        lo = np.minimum(c[:, 1], c[:, 2]).astype(np.int64)
+        hi = np.maximum(c[:, 1], c[:, 2]).astype(np.int64)
+        d = int(np.unique(lo * self.ctx.num_agents + hi).size)
+        node.data["d"] = (c, d)
+        return d
+
     def _fhat(self, node: CTNode) -> int:
         return node.g + node.data["hhat"]
 
     def _estimate(self, node: CTNode) -> None:
         """``h^`` from the online errors, raised so that ``f^ >= f``."""
         count, cost, dist = self.errors
-        d = node.num_conflicts
+        d = self._distance(node)
         if count < 1:
             hhat = 0
         elif count <= dist:
@@ -129,7 +143,7 @@ class EECBSSearch:
     def _push(self, node: CTNode) -> None:
         node.data["closed"] = False
         ver = node.data["ver"] = node.data.get("ver", 0) + 1
-        d, f, fhat, h, tie = node.num_conflicts, node.f, self._fhat(node), node.h, -node.serial
+        d, f, fhat, h, tie = self._distance(node), node.f, self._fhat(node), node.h, -node.serial
         heapq.heappush(self.lists[_CLEANUP], (f, d, fhat, h, tie, ver, node))
         heapq.heappush(self.lists[_OPEN], (fhat, d, f, h, tie, ver, node))
         if self.fhat_min >= 0 and fhat <= self.w * self.fhat_min:
@@ -261,16 +275,16 @@ class EECBSSearch:
             self._estimate(child)
             self._push(child)
         if children:
-            best = min(children, key=lambda c: (self._fhat(c), c.num_conflicts))
+            best = min(children, key=lambda c: (self._fhat(c), self._distance(c)))
             self.errors[0] += 1
             self.errors[1] += best.g - node.g
-            self.errors[2] += 1 + best.num_conflicts - node.num_conflicts
+            self.errors[2] += 1 + self._distance(best) - self._distance(node)
         node.conflicts = None
         node.card = None
         return None
 
     def _bypasses(self, node: CTNode, view: NodeView, child: CTNode) -> bool:
-        if child.g > self.w * self.lb or child.num_conflicts >= node.num_conflicts:
+        if child.g > self.w * self.lb or self._distance(child) >= self._distance(node):
             return False
         lower = view.lower
         return all(len(p) - 1 <= self.w * lower[a] for a, p in child.paths.items())
