@@ -71,7 +71,7 @@ REFERENCE_MAP = "warehouse-10-20-10-2-1"
 
 FIELDS = ["map", "scenario", "selection", "agents", "planner", "status", "runtime_s", "soc",
           "makespan", "hl_generated", "hl_expanded", "ll_generated", "ll_expanded", "ll_calls",
-          "valid", "optimal_soc", "soc_gap_pct", "lower_bound"]
+          "valid", "optimal_soc", "soc_gap_pct", "lower_bound", "cpu_s", "ct_nodes"]
 
 
 @dataclass
@@ -94,6 +94,8 @@ class Row:
     optimal_soc: int | None
     soc_gap_pct: float | None
     lower_bound: int = -1  # the bound a planner proved (EECBS: SOC <= w x this)
+    cpu_s: float = float("nan")  # CPU seconds of the solve (the C++ EECBS reports only these)
+    ct_nodes: int = -1  # EECBS: CT nodes put on its lists (bypass children are not; the C++'s count)
 
     def as_dict(self) -> dict:
         return {name: getattr(self, name) for name in FIELDS}
@@ -233,8 +235,13 @@ def warm_up(planners: dict[str, object]) -> float:
 
 def run_one(planner, name: str, instance: Instance, *, map_name: str, tag: str, selection: str,
             time_limit: float, seed: int, repeat: int = 1) -> Row:
-    runs = [planner.solve(instance, time_limit=time_limit, seed=seed) for _ in range(repeat)]
-    result = min(runs, key=lambda r: r.stats.runtime_s)
+    runs, cpu = [], []
+    for _ in range(repeat):
+        started = time.process_time()
+        runs.append(planner.solve(instance, time_limit=time_limit, seed=seed))
+        cpu.append(time.process_time() - started)
+    best = min(range(repeat), key=lambda k: runs[k].stats.runtime_s)
+    result = runs[best]
     stats = result.stats
     valid = "-"
     if result.solved:
@@ -249,14 +256,17 @@ def run_one(planner, name: str, instance: Instance, *, map_name: str, tag: str, 
     return Row(map_name, tag, selection, instance.num_agents, name, result.status,
                stats.runtime_s, stats.sum_of_costs, stats.makespan, stats.hl_generated,
                stats.hl_expanded, stats.ll_generated, stats.ll_expanded, stats.ll_calls, valid,
-               optimal, gap, stats.lower_bound)
+               optimal, gap, stats.lower_bound, cpu[best],
+               int(stats.extra.get("ct_nodes", -1)))
 
 
 def run_cpp_eecbs(binary: str, map_path: Path, scen_path: Path, instance: Instance, *,
                   w: float, time_limit: float, tag: str, map_name: str) -> Row:
     """The authors' EECBS on the first N rows of the same file (its CSV output: runtime,
     HL expanded/generated, LL expanded/generated, solution cost, min f value); its paths are
-    not read back, so ``valid`` is ``-``."""
+    not read back, so ``valid`` is ``-``. Its runtime is CPU time (it times itself with
+    ``clock()``, after loading the map and its distance tables), so the row's ``runtime_s``
+    and ``cpu_s`` are that figure; on a loaded machine compare it with our ``cpu_s``."""
     import subprocess
     import tempfile
 
@@ -274,7 +284,8 @@ def run_cpp_eecbs(binary: str, map_path: Path, scen_path: Path, instance: Instan
     solved = soc >= 0 and runtime < time_limit
     return Row(map_name, tag, "first-n", instance.num_agents, "eecbs-c++",
                "solved" if solved else "timeout", runtime, int(soc) if solved else -1, -1,
-               int(hl_gen), int(hl_exp), int(ll_gen), int(ll_exp), 0, "-", None, None, int(lb))
+               int(hl_gen), int(hl_exp), int(ll_gen), int(ll_exp), 0, "-", None, None, int(lb),
+               runtime, int(hl_gen))
 
 
 class Progress:
@@ -310,14 +321,14 @@ class Progress:
 # -- output ---------------------------------------------------------------------------------------
 def print_rows(rows: list[Row]) -> None:
     header = (f"{'scenario':<10} {'selection':<9} {'N':>4} {'planner':<8} {'status':<10} "
-              f"{'runtime_s':>10} {'SOC':>7} {'mksp':>5} {'HL gen':>7} {'HL exp':>7} "
+              f"{'runtime_s':>10} {'cpu_s':>8} {'SOC':>7} {'mksp':>5} {'HL gen':>7} {'HL exp':>7} "
               f"{'LL gen':>9} {'LL exp':>9} {'gap%':>6} {'bound':>7} valid")
     print(header)
     print("-" * len(header))
     for r in rows:
         gap = "" if r.soc_gap_pct is None else f"{r.soc_gap_pct:.2f}"
         print(f"{r.scenario:<10} {r.selection:<9} {r.agents:>4} {r.planner:<8} {r.status:<10} "
-              f"{r.runtime_s:>10.4f} {r.soc:>7} {r.makespan:>5} {r.hl_generated:>7} "
+              f"{r.runtime_s:>10.4f} {r.cpu_s:>8.3f} {r.soc:>7} {r.makespan:>5} {r.hl_generated:>7} "
               f"{r.hl_expanded:>7} {r.ll_generated:>9} {r.ll_expanded:>9} {gap:>6} "
               f"{r.lower_bound:>7} {r.valid}")
 
@@ -329,7 +340,7 @@ def print_summary(rows: list[Row], map_name: str) -> None:
           "on even-1..5, standard selection; "
           "ratio = median / C++ ref")
     header = (f"{'planner':<8} {'selection':<9} {'N':>4} {'solved':>7} {'median_s':>9} "
-              f"{'max_s':>8} {'mean SOC':>9} {'C++ ref':>8} {'ratio':>6}")
+              f"{'max_s':>8} {'cpu_med':>8} {'mean SOC':>9} {'C++ ref':>8} {'ratio':>6}")
     print(header)
     print("-" * len(header))
     keys = sorted({(r.planner, r.selection, r.agents) for r in rows})
@@ -339,6 +350,8 @@ def print_summary(rows: list[Row], map_name: str) -> None:
         solved = [r for r in group if r.status == "solved"]
         times = [r.runtime_s for r in group if r.status != "error"] or [float("nan")]
         median = statistics.median(times)
+        cpu_times = [r.cpu_s for r in group if r.status != "error"] or [float("nan")]
+        cpu_median = statistics.median(cpu_times)
         soc = f"{statistics.mean(r.soc for r in solved):.1f}" if solved else "-"
         comparable = (map_name == REFERENCE_MAP and selection == "first-n"
                       and all(r.scenario.startswith("even-") for r in group))
@@ -347,7 +360,46 @@ def print_summary(rows: list[Row], map_name: str) -> None:
         cpp_text = "" if cpp is None else f"{cpp:.4f}"
         ratio = "" if cpp is None or len(solved) < len(group) else f"{median / cpp:.2f}"
         print(f"{planner:<8} {selection:<9} {agents:>4} {len(solved):>3}/{len(group):<3} "
-              f"{median:>9.4f} {max(times):>8.3f} {soc:>9} {cpp_text:>8} {ratio:>6}")
+              f"{median:>9.4f} {max(times):>8.3f} {cpu_median:>8.3f} {soc:>9} {cpp_text:>8} "
+              f"{ratio:>6}")
+    print_cpp_comparison(rows)
+
+
+def print_cpp_comparison(rows: list[Row]) -> None:
+    """Ours against the C++ EECBS of the same run, on CPU time (the only time the C++ reports;
+    a run past the limit counts with its time in the medians). CT nodes: those put on the
+    search lists (children tested for a bypass and dropped are not counted, as in the C++)."""
+    cpp = {(r.scenario, r.agents): r for r in rows if r.planner == "eecbs-c++"}
+    if not cpp:
+        return
+    ours_names = sorted({r.planner for r in rows if r.planner.split(":")[0] == "eecbs"
+                         and r.planner != "eecbs-c++"})
+    print()
+    print("EECBS against the C++ of the same run (CPU seconds; SOC only where both solved)")
+    header = (f"{'planner':<8} {'N':>4} {'solved':>7} {'C++ solved':>10} {'cpu_med':>8} "
+              f"{'C++ med':>8} {'ratio':>6} {'CT gen':>7} {'C++ CT':>7} {'SOC<=C++':>9} "
+              f"{'SOC/bound max':>13}")
+    print(header)
+    print("-" * len(header))
+    for name in ours_names:
+        for agents in sorted({r.agents for r in rows if r.planner == name}):
+            ours = [r for r in rows if r.planner == name and r.agents == agents]
+            theirs = [cpp[(r.scenario, agents)] for r in ours if (r.scenario, agents) in cpp]
+            if not theirs:
+                continue
+            ok = [r for r in ours if r.status == "solved"]
+            ok_cpp = [r for r in theirs if r.status == "solved"]
+            both = [(a, cpp[(a.scenario, agents)]) for a in ok
+                    if cpp[(a.scenario, agents)].status == "solved"]
+            ours_med = statistics.median(r.cpu_s for r in ours)
+            cpp_med = statistics.median(r.cpu_s for r in theirs)
+            better = sum(a.soc <= b.soc for a, b in both)
+            bound = max((r.soc / r.lower_bound for r in ok if r.lower_bound > 0), default=0.0)
+            print(f"{name:<8} {agents:>4} {len(ok):>3}/{len(ours):<3} {len(ok_cpp):>6}/{len(theirs):<3} "
+                  f"{ours_med:>8.3f} {cpp_med:>8.3f} {ours_med / cpp_med:>6.2f} "
+                  f"{statistics.median(r.ct_nodes for r in ours):>7.0f} "
+                  f"{statistics.median(r.ct_nodes for r in theirs):>7.0f} "
+                  f"{better:>5}/{len(both):<3} {bound:>13.3f}")
 
 
 def write_csv(path: str, rows: list[Row]) -> None:

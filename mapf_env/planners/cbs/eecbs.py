@@ -99,6 +99,7 @@ class EECBSSearch:
         self.fhat_min = -1
         self.errors = [0, 0.0, 0.0]  # count, sum of cost errors, sum of distance errors
         self.chosen = {"cleanup": 0, "open": 0, "focal": 0}
+        self.pushed = 0  # CT nodes put on the lists (bypass children are not)
 
     # -- low level ----------------------------------------------------------------------------
     def _plan(self, agent: int, rows: np.ndarray, table: OccupancyTable,
@@ -141,6 +142,7 @@ class EECBSSearch:
         node.data["hhat"] = max(hhat, node.f - node.g)
 
     def _push(self, node: CTNode) -> None:
+        self.pushed += 1
         node.data["closed"] = False
         ver = node.data["ver"] = node.data.get("ver", 0) + 1
         d, f, fhat, h, tie = self._distance(node), node.f, self._fhat(node), node.h, -node.serial
@@ -224,6 +226,7 @@ class EECBSSearch:
             stats.phase_s = dict(ctx.phase)
             stats.extra.update(ctx.counts)
             stats.extra["chosen_from"] = dict(self.chosen)
+            stats.extra["ct_nodes"] = self.pushed
 
     def _solution(self, node: CTNode) -> list[np.ndarray]:
         if node.g > self.w * self.lb + 1e-9:
