@@ -58,7 +58,7 @@ from mapf_env.planners.cbs.parts import make_reasoners
 from mapf_env.planners.cbs.protocols import ConflictReasoner, ConflictRow
 from mapf_env.planners.cbs.split import Splitter
 from mapf_env.planners.cbs.tree import adopt, make_child, make_root
-from mapf_env.planners.constraints import UNKNOWN, Conflict
+from mapf_env.planners.constraints import LENGTH_MIN, UNKNOWN, Conflict
 from mapf_env.planners.feasibility import joint_solvable
 from mapf_env.planners.focal import FocalSpaceTimeAStar
 
@@ -259,7 +259,7 @@ class EECBSSearch:
             ctx.stats.hl_expanded += 1
             children: list[CTNode] = []
             bypassed = False
-            for branch in (conflict.branch1, conflict.branch2):
+            for branch in _branch_order(conflict):
                 child = make_child(ctx, node, view, branch)
                 if child is None:
                     continue
@@ -291,6 +291,19 @@ class EECBSSearch:
             return False
         lower = view.lower
         return all(len(p) - 1 <= self.w * lower[a] for a, p in child.paths.items())
+
+
+def _branch_order(conflict: Conflict) -> tuple:
+    """The branches in the order they are generated (and offered to the bypass): a target
+    split's branch that keeps the finished agent's arrival (the others keep off its goal)
+    first, as in the authors' EECBS. The other order makes the finished agent wait until
+    after the conflict first, and a bypass then often takes that costlier child: measured on
+    even-1..5 at N = 100, 34-69 SOC above the root's after the bypasses, against 11-25 for
+    the C++ (which takes this order)."""
+    first, second = conflict.branch1, conflict.branch2
+    if any(c.kind == LENGTH_MIN for c in first):
+        return second, first
+    return first, second
 
 
 class EECBS:
