@@ -90,10 +90,16 @@ def test_model_round_trip_and_card(tmp_path):
 
 def test_factory_specs(tmp_path):
     path = _tiny_scorer().save(tmp_path / "m.npz", card={"shield": {"heuristic_weight": 2.0,
-                                                                   "fallback_after": 3}})
+                                                                   "fallback_after": 3,
+                                                                   "team_fallback_after": 5}})
     shielded = make_policy(f"learned:model={path}")
     assert isinstance(shielded, ShieldedPolicy) and shielded.name == "learned"
     assert shielded.heuristic_weight == 2.0 and shielded.fallback_after == 3
+    assert shielded.team_fallback_after == 5
+    assert make_policy(f"learned:model={path}:team_fallback_after=0").team_fallback_after == 0
+    shipped = make_policy("learned")  # the bundled card's shield settings
+    assert (shipped.heuristic_weight, shipped.fallback_after, shipped.team_fallback_after) == (
+        3.0, 8, 4)
     assert make_policy(f"learned:model={path}:swap=false").swap is False
     plain = make_policy(f"learned:model={path}:shield=none")
     assert isinstance(plain, LearnedPolicy) and plain.name == "learned:shield=none"

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 from mapf_env.core.grid import GridMap
 from mapf_env.core.instance import Instance
 from mapf_env.envs import parallel_env
+from mapf_env.planners.pibt import greedy_preferences
 from mapf_env.policies.pibt import PIBTPolicy
 from mapf_env.policies.shield import GreedyScores, ScoringPolicy, ShieldedPolicy
 
@@ -57,15 +58,16 @@ def _random_instance(seed: int, size: int, agents: int, walls: float) -> Instanc
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 10_000), size=st.integers(3, 7), agents=st.integers(1, 20),
        walls=st.sampled_from([0.0, 0.15, 0.3]), swap=st.booleans(), ties=st.booleans(),
-       weight=st.sampled_from([0.0, 1.0]), fallback=st.sampled_from([0, 2]))
+       weight=st.sampled_from([0.0, 1.0]), fallback=st.sampled_from([0, 2]),
+       team=st.sampled_from([0, 1, 4]))
 def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties, weight,
-                                           fallback):
+                                           fallback, team):
     inst = _random_instance(seed, size, agents, walls)
     env = parallel_env(inst.grid, None, num_agents=inst.num_agents, max_cycles=12,
                        observations=False)
     env.reset(seed=0, options={"instance": inst})
     policy = ShieldedPolicy(FixedScores(seed, ties), swap=swap, heuristic_weight=weight,
-                            fallback_after=fallback)
+                            fallback_after=fallback, team_fallback_after=team)
     policy.reset(env, seed=0)
     base = env.unwrapped
     neighbors = inst.grid.neighbors
@@ -106,3 +108,67 @@ def test_scoring_protocol_and_names():
     assert ShieldedPolicy(GreedyScores()).name == "greedy+shield"
     assert ShieldedPolicy(GreedyScores(), swap=False).name == "greedy+shield:swap=false"
     assert ShieldedPolicy(GreedyScores()).needs_observations is False
+
+
+class GoalLeaver:
+    """Greedy, except that an agent on its goal steps off it whenever the other agent is one
+    step from its own goal: the two never stand on their goals together, and each reaches its
+    goal every second step, so neither agent's own stall count ever grows (the end-game
+    livelock measured on POGEMA's map, in its simplest form)."""
+
+    name = "leaver"
+    needs_observations = False
+
+    def reset(self, env, seed=None) -> None:
+        pass
+
+    def action_scores(self, env, observations) -> np.ndarray:
+        base = env.unwrapped
+        grid = base.grid
+        dist = grid.distance_matrix(base.goals)
+        d_now = dist[np.arange(2), base.positions]
+        scores = greedy_preferences(grid.neighbors, base.positions, dist)
+        for i in range(2):
+            if d_now[i] == 0 and d_now[1 - i] == 1:
+                scores[i] = np.where(np.isfinite(scores[i]), -scores[i], -np.inf)
+        return scores
+
+
+def _leaver_episode(**options) -> tuple[bool, int]:
+    grid = GridMap.from_passable(np.ones((4, 4), dtype=bool))
+    inst = Instance(grid, grid.cell_ids(np.array([[0, 0], [3, 2]])),
+                    grid.cell_ids(np.array([[0, 0], [3, 3]])))
+    env = parallel_env(grid, None, num_agents=2, max_cycles=40, observations=False)
+    env.reset(seed=0, options={"instance": inst})
+    policy = ShieldedPolicy(GoalLeaver(), heuristic_weight=0.0, **options)
+    policy.reset(env, seed=0)
+    steps = 0
+    while env.agents:
+        env.step(policy.act(env, {a: None for a in env.agents}))
+        steps += 1
+    return bool(env.unwrapped.at_goal.all()), steps
+
+
+def test_team_fallback_ends_a_livelock_the_agents_own_counts_miss():
+    solved, steps = _leaver_episode(fallback_after=2)
+    assert not solved and steps == 40
+    solved, steps = _leaver_episode(fallback_after=2, team_fallback_after=4)
+    assert solved and steps <= 4 + 3
+    solved, _ = _leaver_episode(team_fallback_after=4)
+    assert solved
+
+
+def test_team_fallback_holds_until_the_goal_changes():
+    grid = GridMap.from_passable(np.ones((4, 4), dtype=bool))
+    inst = Instance(grid, grid.cell_ids(np.array([[0, 0], [3, 2]])),
+                    grid.cell_ids(np.array([[0, 0], [3, 3]])))
+    env = parallel_env(grid, None, num_agents=2, max_cycles=40, observations=False)
+    env.reset(seed=0, options={"instance": inst})
+    policy = ShieldedPolicy(GoalLeaver(), team_fallback_after=2)
+    policy.reset(env, seed=0)
+    for _ in range(3):
+        env.step(policy.act(env, {a: None for a in env.agents}))
+    assert policy._held.any()
+    policy._refresh(np.arange(2, dtype=np.int32), np.array([5, 6], dtype=np.int32),
+                    env.unwrapped.positions)
+    assert not policy._held.any() and policy._team_stalled == 0

@@ -246,7 +246,7 @@ def env_agents(env: Any) -> list[str]:
 
 #: Options of the ``learned`` spec (``make_policy("learned:shield=none:temperature=0.5")``).
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
-                   "fallback_after")
+                   "fallback_after", "team_fallback_after")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None) -> Any:
@@ -280,7 +280,8 @@ def make_learned(options: dict[str, Any], seed: int | None = None) -> Any:
     shipped = card.get("shield", {})
     weight = options.get("heuristic_weight", shipped.get("heuristic_weight", 0.0))
     fallback = options.get("fallback_after", shipped.get("fallback_after", 0))
+    team = options.get("team_fallback_after", shipped.get("team_fallback_after", 0))
     swap = bool(options.get("swap", True))
     return ShieldedPolicy(policy, swap=swap, heuristic_weight=float(weight),
-                          fallback_after=int(fallback),
+                          fallback_after=int(fallback), team_fallback_after=int(team),
                           name=name if swap else "learned:swap=false")

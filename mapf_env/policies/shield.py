@@ -14,8 +14,14 @@ kernel of :mod:`mapf_env.planners.pibt`:
   the model breaks ties, with ``w`` small the model ranks and the distance breaks near-ties.
   ``fallback_after = k``: an agent off its goal whose distance to the goal has not reached a new
   minimum for ``k`` steps ranks by distance from then until it reaches its goal (the model only
-  breaks ties among equally close cells). Waiting and oscillating both count as no progress, so a deadlock or
-  livelock of the model's preferences turns back into PIBT's own dynamics.
+  breaks ties among equally close cells). Waiting and oscillating both count as no progress, so
+  a deadlock or livelock of the model's preferences turns back into PIBT's own dynamics.
+  ``team_fallback_after = K``: the same test for the team. When the sum of the distances of
+  all agents on the map to their goals has not reached a new minimum for ``K`` steps, every
+  agent that was off its goal at some step since that minimum ranks by distance until its goal
+  changes, and the count starts again. This catches what the agent's own count cannot: two agents that keep pushing
+  each other off their goals each reach distance 0 every few steps, so neither ever stalls
+  (measured on POGEMA's map, docs/rl.md). A goal change anywhere restarts the team's count.
 * **Priorities** (as PIBT, kept per agent for the episode): initially ``d(start) / cells``; +1
   every step an agent is off its goal, back to the fractional part on its goal. The agent that
   has waited longest away from its goal decides first; when its chosen cell holds an agent
@@ -94,15 +100,20 @@ class ShieldedPolicy:
         fallback_after: with ``k > 0``, an agent off its goal that has not come closer to it
             than ever before for ``k`` steps ranks by distance (PIBT's own preferences, the
             scores only break ties) until it reaches its goal (default 0: never).
+        team_fallback_after: with ``K > 0``, when the team's summed distance to go has not
+            reached a new minimum for ``K`` steps, the agents off their goals in that time
+            rank by distance until their goals change (default 0: never).
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
     def __init__(self, scorer: Any, *, swap: bool = True, heuristic_weight: float = 0.0,
-                 fallback_after: int = 0, name: str | None = None) -> None:
+                 fallback_after: int = 0, team_fallback_after: int = 0,
+                 name: str | None = None) -> None:
         self.scorer = scorer
         self.swap = bool(swap)
         self.heuristic_weight = float(heuristic_weight)
         self.fallback_after = int(fallback_after)
+        self.team_fallback_after = int(team_fallback_after)
         base_name = str(getattr(scorer, "name", "policy"))
         self.name = name or f"{base_name.split(':')[0]}+shield" + ("" if swap else ":swap=false")
         self.needs_observations = needs_observations(scorer)
@@ -134,10 +145,19 @@ class ShieldedPolicy:
         self._best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
         self._stalled = np.zeros(n, dtype=np.int64)
         self._fallen = np.zeros(n, dtype=bool)
+        self._held = np.zeros(n, dtype=bool)
+        self._strayed = np.zeros(n, dtype=bool)
+        self._team_best = np.iinfo(np.int64).max
+        self._team_stalled = 0
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
-        for k in np.flatnonzero(self._goals[rows] != goals).tolist():
+        changed = np.flatnonzero(self._goals[rows] != goals).tolist()
+        if changed:  # the team's distance to go jumps: its progress is counted afresh
+            self._team_best = np.iinfo(np.int64).max
+            self._team_stalled = 0
+        for k in changed:
             r = int(rows[k])
+            self._held[r] = False
             if self.fallback_after > 0:  # a new goal: progress is counted afresh
                 self._best[r] = np.iinfo(np.int64).max
                 self._stalled[r] = 0
@@ -148,6 +168,39 @@ class ShieldedPolicy:
                 self._priorities[r] = init_priorities(
                     np.array([self._dist[r, cells[k]]]), self._grid.num_cells)[0]
                 self._fresh[r] = False
+
+    def _fallen_back(self, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """Which of ``rows`` rank by distance this step (module docstring: the agent's own
+        stall count, sticky until its goal; the team's, sticky until the goal changes)."""
+        d = self._dist[rows, cells].astype(np.int64)
+        stuck = np.zeros(len(rows), dtype=bool)
+        if self.fallback_after > 0:
+            better = d < self._best[rows]
+            self._best[rows] = np.minimum(d, self._best[rows])
+            stalled = np.where(better | (d == 0), 0, self._stalled[rows] + 1)
+            self._stalled[rows] = stalled
+            # sticky: once an agent fell back it ranks by distance until it reaches its goal
+            stuck = (stalled >= self.fallback_after) | (self._fallen[rows] & (d > 0))
+            self._fallen[rows] = stuck
+        if self.team_fallback_after > 0:
+            total = int(d.sum())
+            if total < self._team_best:
+                self._team_best = total
+                self._team_stalled = 0
+                self._strayed[:] = False
+            else:
+                self._team_stalled += 1
+            self._strayed[rows[d > 0]] = True
+            if self._team_stalled >= self.team_fallback_after:
+                # the team livelocks (an agent's own count misses agents that keep passing
+                # over their goals): every agent that was off its goal during the stall
+                # (not only now: a period-2 dance would hide one partner at every k-th step)
+                # ranks by distance until its goal changes; the count starts again
+                self._held |= self._strayed
+                self._strayed[:] = False
+                self._team_stalled = 0
+            stuck |= self._held[rows]
+        return stuck
 
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         """One action per agent in ``observations``; agents not on the map wait."""
@@ -172,28 +225,20 @@ class ShieldedPolicy:
             scores = scores - top - np.log(np.exp(scores - top).sum(axis=1, keepdims=True))
             scores = scores + self.heuristic_weight * greedy_preferences(
                 neighbors, cells, self._dist, rows)
-        if self.fallback_after > 0:
-            d = self._dist[rows, cells].astype(np.int64)
-            better = d < self._best[rows]
-            self._best[rows] = np.minimum(d, self._best[rows])
-            stalled = np.where(better | (d == 0), 0, self._stalled[rows] + 1)
-            self._stalled[rows] = stalled
-            # sticky: once an agent fell back it ranks by distance until it reaches its goal
-            stuck = (stalled >= self.fallback_after) | (self._fallen[rows] & (d > 0))
-            self._fallen[rows] = stuck
-            if stuck.any():
-                greedy = greedy_preferences(neighbors, cells[stuck], self._dist, rows[stuck])
-                own = scores[stuck]
-                finite = np.isfinite(own)
-                span = np.where(finite, own, 0.0)
-                span = span.max(axis=1, keepdims=True) - np.where(finite, own, np.inf).min(
-                    axis=1, keepdims=True)
-                # the scores only order moves of equal distance: scaled into [0, 0.5], plus
-                # PIBT's seeded tie-breaking noise in [0, 0.5) (a deterministic tie-break can
-                # cycle forever)
-                scores[stuck] = greedy + 0.5 * np.where(
-                    finite, (own - own.max(axis=1, keepdims=True)) / (span + 1e-9) + 1.0, 0.0) \
-                    + 0.5 * self._rng.random(greedy.shape)
+        stuck = self._fallen_back(rows, cells)
+        if stuck.any():
+            greedy = greedy_preferences(neighbors, cells[stuck], self._dist, rows[stuck])
+            own = scores[stuck]
+            finite = np.isfinite(own)
+            span = np.where(finite, own, 0.0)
+            span = span.max(axis=1, keepdims=True) - np.where(finite, own, np.inf).min(
+                axis=1, keepdims=True)
+            # the scores only order moves of equal distance: scaled into [0, 0.5], plus
+            # PIBT's seeded tie-breaking noise in [0, 0.5) (a deterministic tie-break can
+            # cycle forever)
+            scores[stuck] = greedy + 0.5 * np.where(
+                finite, (own - own.max(axis=1, keepdims=True)) / (span + 1e-9) + 1.0, 0.0) \
+                + 0.5 * self._rng.random(greedy.shape)
         priorities = self._priorities[rows]
         update_priorities(priorities, cells == instance.goals)
         self._priorities[rows] = priorities
