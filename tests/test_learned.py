@@ -160,3 +160,32 @@ def test_tiny_training_run_lowers_the_loss():
     with torch.no_grad():
         ref = net(torch.as_tensor(x)).numpy()
     np.testing.assert_allclose(scorer.scores(x), ref, rtol=1e-4, atol=1e-5)
+
+
+def test_continued_training_starts_from_the_saved_weights(tmp_path):
+    """``--init``: the torch twin of a saved model scores exactly as the model, and a tiny
+    continued run (DAgger only, on one chosen cell) records its parent in the card."""
+    pytest.importorskip("torch")
+    from mapf_env.errors import DatasetError
+    from mapf_env.rl.dense_imitation import ScorerNet, parse_cells, run_pipeline
+
+    scorer = MLPScorer.load(bundled_model_path())
+    twin = ScorerNet.from_scorer(scorer).export(scorer.radius, scorer.channels)
+    x = np.random.default_rng(0).random((3, len(scorer.channels), 9, 9)).astype(np.float32)
+    np.testing.assert_allclose(twin.scores(x), scorer.scores(x), rtol=1e-5, atol=1e-5)
+    assert parse_cells("warehouse:2-2-4-1-1=6,8;room-32-32-4=60") == (
+        ("warehouse:2-2-4-1-1", (6, 8)), ("room-32-32-4", (60,)))
+    with pytest.raises(DatasetError):
+        parse_cells("warehouse:2-2-4-1-1")
+    parent = tmp_path / "parent.npz"
+    _tiny_scorer().save(parent, card={"command": "tiny", "seed": 1})
+    from mapf_env.rl.dense_imitation import record
+
+    record("warehouse:2-2-4-1-1", 6, 1, seed=0, radius=2, max_cycles=30).save(
+        tmp_path / "demos.npz")
+    _, card = run_pipeline(tmp_path / "child.npz", budget_s=4.0, dagger_rounds=1, radius=2,
+                           init=parent, dataset=tmp_path / "demos.npz",
+                           dagger_maps=(("warehouse:2-2-4-1-1", (6,)),), label_every=4,
+                           device="cpu", log=lambda s: None)
+    assert card["parent"]["command"] == "tiny" and card["fit"] == []
+    assert card["dagger"][0]["new"][0]["agents"] == 6

@@ -16,8 +16,8 @@ The pipeline that produces the shipped model (``mapf_env/data/models/learned-den
    This aims the labels at the states the learner itself gets into, where cloning alone
    degrades (queues in one-cell aisles, head-on meetings).
 
-Windows are stored as int8 (every channel is a multiple of ``1 / scale``: ``2r`` for cost-to-go,
-32 for ``neighbour_togo``, 8 for ``stalled``, 1 otherwise), so a sample costs ``C * S * S`` bytes.
+Samples are stored as int8 windows (:mod:`mapf_env.rl.dense_data`). ``--init`` continues from
+a saved model (more DAgger rounds on chosen cells, the card records the parent).
 
 ``python -m mapf_env.rl.dense_imitation --out PATH`` runs the whole pipeline with a time budget
 (docs/rl.md gives the command of the shipped model).
@@ -26,10 +26,8 @@ Windows are stored as int8 (every channel is a multiple of ``1 / scale``: ``2r``
 from __future__ import annotations
 
 import argparse
-import json
 import subprocess
 import time
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +39,8 @@ from torch.nn import functional as F
 from mapf_env.envs.dense import DENSE_CHANNELS, DenseObserver
 from mapf_env.errors import DatasetError
 from mapf_env.policies.learned import LearnedPolicy, MLPScorer
+from mapf_env.rl.dense_cards import parent_entry, ship  # noqa: F401 (ship: public here)
+from mapf_env.rl.dense_data import DenseDataset, moves_of, scales_of
 
 #: (map spec, agent counts) of the training episodes: generated warehouses of several sizes,
 #: and the evaluation map's layout with generated scenarios only (its scenario files and the
@@ -66,11 +66,6 @@ def expert_for(map_spec: str, num_agents: int) -> str:
     return "lacam" if (map_spec, num_agents) in LACAM_CELLS else "pbs"
 
 
-def _scales(channels: tuple[str, ...], radius: int) -> np.ndarray:
-    table = {"cost_to_go": 2.0 * radius, "neighbour_togo": 32.0, "stalled": 8.0}
-    return np.array([table.get(c, 1.0) for c in channels], dtype=np.float32)
-
-
 def load_training_map(spec: str) -> Any:
     """``"warehouse:C-R-L-D-A"`` (generated) or a map name / path."""
     from mapf_env.maps import resolve_map, warehouse
@@ -78,55 +73,6 @@ def load_training_map(spec: str) -> Any:
     if spec.startswith("warehouse:"):
         return warehouse(spec.split(":", 1)[1])
     return resolve_map(spec)
-
-
-@dataclass
-class DenseDataset:
-    """Samples of :func:`record`: int8 windows ``(M, C, S, S)``, moves, masks, and ``meta``."""
-
-    windows: np.ndarray
-    actions: np.ndarray
-    masks: np.ndarray
-    scale: np.ndarray
-    meta: dict[str, Any] = field(default_factory=dict)
-
-    def __len__(self) -> int:
-        return int(self.actions.shape[0])
-
-    def save(self, path: str | Path) -> Path:
-        path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as fh:
-            np.savez_compressed(fh, windows=self.windows, actions=self.actions, masks=self.masks,
-                                scale=self.scale, meta=np.array(json.dumps(self.meta)))
-        return path
-
-    @classmethod
-    def load(cls, path: str | Path) -> DenseDataset:
-        try:
-            with np.load(path, allow_pickle=False) as d:
-                return cls(d["windows"], d["actions"], d["masks"], d["scale"],
-                           json.loads(str(d["meta"])))
-        except (OSError, KeyError, ValueError) as exc:
-            raise DatasetError(f"{path}: expected a dense demonstrations .npz, found an "
-                               f"unreadable file ({exc})") from exc
-
-    @classmethod
-    def concatenate(cls, parts: list[DenseDataset]) -> DenseDataset:
-        if not parts:
-            raise DatasetError("expected at least one dataset to concatenate, found none")
-        return cls(np.concatenate([p.windows for p in parts]),
-                   np.concatenate([p.actions for p in parts]),
-                   np.concatenate([p.masks for p in parts]), parts[0].scale,
-                   {"parts": [p.meta for p in parts]})
-
-
-def moves_of(neighbors: np.ndarray, cells: np.ndarray, nxt: np.ndarray) -> np.ndarray:
-    """The action taking each agent from ``cells`` to ``nxt`` (0 where it stays)."""
-    table = neighbors[cells]
-    hit = table == nxt[:, None]
-    hit[:, 0] = False
-    return np.where(hit.any(axis=1), hit.argmax(axis=1), 0)
 
 
 def _plan_labels(planner: Any, env: Any, time_limit: float) -> np.ndarray | None:
@@ -165,7 +111,7 @@ def record(map_spec: str, num_agents: int, episodes: int, *, seed: int, radius: 
     env = mapf_env.parallel_env(grid, None, num_agents=num_agents, max_cycles=max_cycles,
                                 observations=False)
     observer = DenseObserver(grid, radius, channels)
-    scale = _scales(tuple(channels), radius)
+    scale = scales_of(tuple(channels), radius)
     nxt_slot = channels.index("neighbour_next") if "neighbour_next" in channels else -1
     rng = np.random.default_rng(seed)
     options: dict[str, Any] = {"anytime": True} if expert == "lacam" else {}
@@ -249,6 +195,18 @@ class ScorerNet(nn.Module):
                 h = F.relu(h)
         return h
 
+    @classmethod
+    def from_scorer(cls, scorer: MLPScorer) -> ScorerNet:
+        """The torch twin of a saved model (``--init``: training continues from its weights)."""
+        sizes = [w.shape[1] for w, _ in scorer.layers[:-1]]
+        net = cls(scorer.layers[0][0].shape[0], tuple(sizes))
+        with torch.no_grad():
+            for lay, (w, b) in zip(net.layers, scorer.layers, strict=True):
+                assert isinstance(lay, nn.Linear)
+                lay.weight.copy_(torch.as_tensor(w.T))
+                lay.bias.copy_(torch.as_tensor(b))
+        return net
+
     def export(self, radius: int, channels: tuple[str, ...]) -> MLPScorer:
         layers = [(lay.weight.detach().cpu().numpy().T.copy(), lay.bias.detach().cpu().numpy().copy())
                   for lay in self.layers if isinstance(lay, nn.Linear)]
@@ -323,9 +281,12 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
                  maps: tuple[tuple[str, tuple[int, ...]], ...] = TRAINING_MAPS,
                  episodes_per_cell: int = 12, samples_per_cell: int = 60_000,
                  sample_rate: float = 0.35, heuristic_weight: float = 3.0,
-                 fallback_after: int = 8, seed: int = 0,
+                 fallback_after: int = 8, team_fallback_after: int = 0, seed: int = 0,
                  device: str = "auto", dataset: str | Path | None = None,
-                 record_only: bool = False, command: str = "", log: Any = print
+                 record_only: bool = False, command: str = "", log: Any = print,
+                 init: str | Path | None = None,
+                 dagger_maps: tuple[tuple[str, tuple[int, ...]], ...] | None = None,
+                 dagger_episodes: int = 1, label_every: int = 8
                  ) -> tuple[MLPScorer | None, dict[str, Any]]:
     """Record, clone, DAgger; write the model and its card to ``out``; return both.
 
@@ -334,9 +295,14 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
     ``samples_per_cell`` samples, whichever comes first), ``fit_fraction`` for the first fit,
     the rest shared by the DAgger rounds (half labelling, half refitting). DAgger's driver is the
     shielded learned policy with ``heuristic_weight`` and ``fallback_after`` (the shipped
-    setting).
+    setting, with ``team_fallback_after``).
     ``dataset``: the demonstrations are loaded from there when the file exists, else recorded
     and saved there (``record_only`` stops after that).
+    ``init``: a saved model (``.npz``) to continue from: its weights start the net, the first
+    fit is skipped (its share of the budget goes to DAgger), and the card records the parent
+    model's sha256 and command. ``dagger_maps`` (default ``maps``): the cells DAgger labels,
+    ``dagger_episodes`` learner episodes per cell and round, PBS labelling every
+    ``label_every``-th step.
     """
     if device == "auto":
         device = "cuda" if torch.cuda.is_available() else "cpu"
@@ -365,31 +331,47 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
         return None, {}
     data = DenseDataset.concatenate(parts)
     size = 2 * radius + 1
-    net = ScorerNet(len(channels) * size * size, tuple(hidden))
-    fit_budget = fit_fraction * budget_s
-    history = fit(net, data, epochs=100, seed=seed, time_budget_s=fit_budget, device=device,
-                  log=log)
-    scorer = net.export(radius, channels)
+    parent: dict[str, Any] | None = None
+    history: list[dict[str, float]] = []
+    if init is not None:
+        scorer = MLPScorer.load(init)
+        if scorer.radius != radius or scorer.channels != tuple(channels):
+            raise DatasetError(f"{init}: expected a model of radius {radius} and channels "
+                               f"{list(channels)}, found {scorer.radius} and "
+                               f"{list(scorer.channels)}")
+        net = ScorerNet.from_scorer(scorer)
+        parent = parent_entry(init)
+        log(f"continuing from {init} ({scorer.num_parameters} parameters)")
+    else:
+        net = ScorerNet(len(channels) * size * size, tuple(hidden))
+        history = fit(net, data, epochs=100, seed=seed, time_budget_s=fit_fraction * budget_s,
+                      device=device, log=log)
+        scorer = net.export(radius, channels)
     dagger = []
+    dagger_cells = cells if dagger_maps is None else [
+        (m, n) for m, counts in dagger_maps for n in counts]
     remaining = budget_s - (time.perf_counter() - t_start)
     for r in range(int(dagger_rounds)):
         round_budget = remaining / max(1, dagger_rounds)
         label_deadline = time.perf_counter() + round_budget / 2
         new = []
-        for c, (m, n) in enumerate(cells):
+        for c, (m, n) in enumerate(dagger_cells):
             if time.perf_counter() > label_deadline:
                 break
-            cell_deadline = min(label_deadline, time.perf_counter() + round_budget / 2 / len(cells))
-            part = record(m, n, 1, seed=seed + 100_000 * (r + 1) + c, radius=radius,
-                          channels=channels, label_every=8, expert=expert_for(m, n),
+            cell_deadline = min(label_deadline,
+                                time.perf_counter() + round_budget / 2 / len(dagger_cells))
+            part = record(m, n, dagger_episodes, seed=seed + 100_000 * (r + 1) + 100 * c,
+                          radius=radius, channels=channels, label_every=label_every,
+                          expert=expert_for(m, n),
                           learner=shielded(scorer, heuristic_weight=heuristic_weight,
-                                           fallback_after=fallback_after),
+                                           fallback_after=fallback_after,
+                                           team_fallback_after=team_fallback_after),
                           deadline=cell_deadline)
             log(f"dagger {r} {m} N={n}: {len(part)} samples, {part.meta}")
             new.append(part)
         parts.extend(p for p in new if len(p))
         data = DenseDataset.concatenate(parts)
-        fit_s = max(10.0, label_deadline + round_budget / 2 - time.perf_counter())
+        fit_s = max(min(10.0, budget_s / 20), label_deadline + round_budget / 2 - time.perf_counter())
         hist = fit(net, data, epochs=100, seed=seed + r + 1, time_budget_s=fit_s, lr=5e-4,
                    device=device, log=log)
         scorer = net.export(radius, channels)
@@ -409,8 +391,10 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
                  "parts": [p.meta for p in parts]},
         "fit": history,
         "dagger": dagger,
+        **({"parent": parent} if parent is not None else {}),
         "shield": {"kind": "pibt", "swap": True, "heuristic_weight": heuristic_weight,
-                   "fallback_after": fallback_after},
+                   "fallback_after": fallback_after,
+                   "team_fallback_after": team_fallback_after},
         "results": {},
     }
     scorer.save(out, card)
@@ -418,26 +402,15 @@ def run_pipeline(out: str | Path, *, budget_s: float = 2400.0, demo_fraction: fl
     return scorer, card
 
 
-def ship(model: str | Path, results: dict[str, Any] | None = None,
-         dest: str | Path | None = None) -> Path:
-    """Copy a trained model and its card to the bundled location (default
-    ``mapf_env/data/models/learned-dense.npz``), adding the file's sha256 and ``results``."""
-    import hashlib
-    import shutil
-
-    from mapf_env.policies.learned import bundled_model_path, card_path
-
-    src = Path(model)
-    dest = Path(dest) if dest is not None else bundled_model_path()
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    shutil.copyfile(src, dest)
-    card = json.loads(card_path(src).read_text())
-    card["model"]["file"] = dest.name
-    card["model"]["sha256"] = hashlib.sha256(dest.read_bytes()).hexdigest()
-    if results is not None:
-        card["results"] = results
-    card_path(dest).write_text(json.dumps(card, indent=2) + "\n")
-    return dest
+def parse_cells(text: str) -> tuple[tuple[str, tuple[int, ...]], ...]:
+    """``"warehouse:10-20-10-2-1=100,200;room-32-32-4=60"`` -> ``((map, (counts)), ...)``."""
+    cells = []
+    for part in filter(None, (p.strip() for p in text.split(";"))):
+        spec, sep, counts = part.rpartition("=")
+        if not sep or not spec:
+            raise DatasetError(f"expected MAP=N[,N...] in --dagger-maps, found {part!r}")
+        cells.append((spec, tuple(int(c) for c in counts.split(","))))
+    return tuple(cells)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -454,6 +427,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="the shield's distance weight (DAgger's driver and the card)")
     p.add_argument("--fallback-after", type=int, default=8,
                    help="the shield's no-progress fallback (DAgger's driver and the card)")
+    p.add_argument("--team-fallback-after", type=int, default=4,
+                   help="the shield's team fallback (DAgger's driver and the card)")
+    p.add_argument("--init", default=None,
+                   help="continue from this model's weights (skips the first fit)")
+    p.add_argument("--dagger-maps", default=None,
+                   help="DAgger's cells, 'MAP=N,N;MAP=N' (default: the training maps)")
+    p.add_argument("--dagger-episodes", type=int, default=1,
+                   help="learner episodes per DAgger cell and round (default 1)")
+    p.add_argument("--label-every", type=int, default=8,
+                   help="DAgger: PBS labels every k-th step of the learner (default 8)")
     p.add_argument("--record-only", action="store_true",
                    help="record the demonstrations into --dataset and stop")
     p.add_argument("--radius", type=int, default=4)
@@ -474,6 +457,9 @@ def main(argv: list[str] | None = None) -> int:
                  episodes_per_cell=args.episodes_per_cell,
                  samples_per_cell=args.samples_per_cell, sample_rate=args.sample_rate,
                  heuristic_weight=args.heuristic_weight, fallback_after=args.fallback_after,
+                 team_fallback_after=args.team_fallback_after, init=args.init,
+                 dagger_maps=parse_cells(args.dagger_maps) if args.dagger_maps else None,
+                 dagger_episodes=args.dagger_episodes, label_every=args.label_every,
                  seed=args.seed, device=args.device,
                  dataset=args.dataset, record_only=args.record_only, command=command,
                  log=lambda s: print(time.strftime("%H:%M:%S"), s, flush=True))
