@@ -17,7 +17,13 @@ The timed loop is the plain one of PettingZoo's docs::
         obs, reward, term, trunc, info = env.last()
         env.step(None if term or trunc else actions[k])
 
-with actions drawn uniformly from ``0..4`` before timing (a policy's cost is not measured). Each
+A fourth column, ``parallel step``, drives the parallel env itself (``step`` with a dict of the
+live agents' actions, one cycle per call) and counts agent-steps per second: it is the rate the
+native env would reach if its turns cost nothing, since every cycle of both AEC forms pays that
+same step. ``ceiling`` = parallel step / parallel_to_aec is therefore the largest
+native / parallel_to_aec ratio any AEC layer over this parallel step can show.
+
+Actions are drawn uniformly from ``0..4`` before timing (a policy's cost is not measured). Each
 round runs every contestant for ``--turns`` turns (after a warm-up that also compiles or loads
 the numba kernels), in rotating order; the table shows the median of ``--rounds`` rounds and
 the ratio of medians. One process, one core; the machine may be shared, which is why the
@@ -73,18 +79,37 @@ def run_turns(env, actions: list[int], seed: int) -> float:
     return time.perf_counter() - start
 
 
+def run_cycles(env, actions: list[int], seed: int) -> float:
+    """Seconds for ``len(actions)`` agent-steps of the parallel env, a cycle per ``step``."""
+    total = len(actions)
+    k = 0
+    start = time.perf_counter()
+    while k < total:
+        env.reset(seed=seed)
+        while env.agents and k < total:
+            live = env.agents
+            env.step(dict(zip(live, actions[k:k + len(live)], strict=False)))
+            k += len(live)
+    return time.perf_counter() - start
+
+
 def measure(num_agents: int, turns: int, rounds: int) -> dict[str, list[float]]:
     envs = contestants(num_agents)
+    envs["parallel step"] = MAPFParallelEnv(**_kwargs(num_agents))
     rng = np.random.default_rng(0)
     actions = rng.integers(0, 5, size=turns).tolist()
-    for env in envs.values():  # warm-up: kernels, first reset, caches
-        run_turns(env, actions[: min(turns, 4 * num_agents + 10)], seed=0)
+
+    def run(name: str, acts: list[int], seed: int) -> float:
+        return (run_cycles if name == "parallel step" else run_turns)(envs[name], acts, seed)
+
+    for name in envs:  # warm-up: kernels, first reset, caches
+        run(name, actions[: min(turns, 4 * num_agents + 10)], seed=0)
     names = list(envs)
     rates: dict[str, list[float]] = {name: [] for name in names}
     for r in range(rounds):
         order = names[r % len(names):] + names[: r % len(names)]
         for name in order:
-            rates[name].append(turns / run_turns(envs[name], actions, seed=r))
+            rates[name].append(turns / run(name, actions, seed=r))
     return rates
 
 
@@ -96,15 +121,16 @@ def main(argv: list[str] | None = None) -> None:
     args = ap.parse_args(argv)
     print(f"turns/s, median of {args.rounds} rounds of {args.turns} turns "
           f"(warehouse-10-20-10-2-1, generated even scenario, max_cycles 256)")
-    print("| N | native | parallel_to_aec | pz+wrappers | native / parallel_to_aec | "
-          "native / pz+wrappers |")
-    print("|---|---|---|---|---|---|")
+    print("| N | native | parallel_to_aec | pz+wrappers | parallel step | "
+          "native / parallel_to_aec | ceiling | native / pz+wrappers |")
+    print("|---|---|---|---|---|---|---|---|")
     for n in (int(x) for x in args.agents.split(",")):
         rates = measure(n, args.turns, args.rounds)
         med = {k: statistics.median(v) for k, v in rates.items()}
         print(f"| {n} | {med['native'] / 1e3:.0f} k | {med['parallel_to_aec'] / 1e3:.1f} k | "
-              f"{med['pz+wrappers'] / 1e3:.1f} k | "
+              f"{med['pz+wrappers'] / 1e3:.1f} k | {med['parallel step'] / 1e3:.0f} k | "
               f"{med['native'] / med['parallel_to_aec']:.1f}x | "
+              f"{med['parallel step'] / med['parallel_to_aec']:.1f}x | "
               f"{med['native'] / med['pz+wrappers']:.1f}x |", flush=True)
 
 

@@ -6,7 +6,9 @@ site-packages (a ``.pth`` line, so nothing is downloaded; ``--full`` instead pip
 (``--no-deps``: a fresh copy with no numba cache), and runs ``python -m mapf_env demo`` there
 twice: ``fresh`` (numba compiles every kernel) and ``warm`` (its cache is filled). For each run
 it reports the wall time, when the first line appeared, the longest silence between two output
-lines (stdout and stderr together, stderr not a terminal) and what was printed before it, and
+lines (stdout and stderr together, stderr not a terminal) and what was printed before it, the
+CPU seconds of the demo process (user + system: what compilation costs, far less sensitive
+to other jobs on a shared machine than the wall time), and
 for the demo's episodes the slowest step of each policy against that policy's median step
 (action time, from ``episodes_steps.csv``).
 
@@ -23,6 +25,7 @@ from __future__ import annotations
 import argparse
 import csv
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -53,6 +56,7 @@ def make_venv(root: Path, checkout: Path, full: bool) -> Path:
 def timed_run(python: Path, out: Path) -> dict:
     """Run the demo; per output line the seconds since start."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "NUMBA_CACHE_DIR")}
+    before = resource.getrusage(resource.RUSAGE_CHILDREN)
     start = time.perf_counter()
     proc = subprocess.Popen([str(python), "-m", "mapf_env", "demo", "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -72,11 +76,13 @@ def timed_run(python: Path, out: Path) -> dict:
     for t in threads:
         t.join()
     wall = time.perf_counter() - start
+    after = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
     lines.sort()
     stamps = [0.0] + [t for t, _ in lines] + [wall]
     gaps = [(stamps[i + 1] - stamps[i], i) for i in range(len(stamps) - 1)]
     gap, at = max(gaps)
-    return {"code": code, "wall": wall, "first": lines[0][0] if lines else wall,
+    return {"code": code, "wall": wall, "cpu": cpu, "first": lines[0][0] if lines else wall,
             "gap": gap, "gap_after": lines[at - 1][1][:70] if at > 0 else "(start)",
             "lines": lines, "steps": step_spikes(out)}
 
@@ -115,15 +121,16 @@ def main() -> None:
     t0 = time.perf_counter()
     python = make_venv(root, args.checkout.resolve(), args.full)
     print(f"venv {root} with {args.checkout} installed ({time.perf_counter() - t0:.0f} s)")
-    print("| run | exit | wall s | first line s | longest silence s | silent after | "
+    print("| run | exit | wall s | cpu s | first line s | longest silence s | silent after | "
           "slowest step / median (per policy) |")
-    print("|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|")
     for label in ("fresh", "warm"):
         out = Path(tmp.name) / f"demo-{label}"
         r = timed_run(python, out)
         spikes = "; ".join(f"{p}: {ratio:.1f}x ({s:.3f} s at step {k})"
                            for p, (ratio, s, k) in r["steps"].items())
-        print(f"| {label} | {r['code']} | {r['wall']:.1f} | {r['first']:.1f} | {r['gap']:.1f} | "
+        print(f"| {label} | {r['code']} | {r['wall']:.1f} | {r['cpu']:.1f} | {r['first']:.1f} | "
+              f"{r['gap']:.1f} | "
               f"{r['gap_after']} | {spikes} |", flush=True)
         if args.show_lines:
             for t, line in r["lines"]:

@@ -6,8 +6,11 @@ The grid: the generated warehouse-10-20-10-2-1, a generated scenario per cell (s
 
 * ``serial``: ``workers=0``, the cells one after the other in this process, after an untimed
   warm-up (numba's kernels loaded) - the baseline;
-* ``1 worker`` / ``2 workers``: ``workers=1`` / ``2`` spawned worker processes, timed from the
-  call, so worker start-up (imports, warm-up) is included.
+* ``1 worker`` / ``2 workers``: ``workers=1`` / ``2`` worker processes started the default way
+  (on Linux forked from this process, which has warmed up like the serial baseline), timed
+  from the call, so starting the workers is included;
+* ``2 spawned``: 2 workers with ``start_method="spawn"`` (fresh interpreters that import the
+  package and warm up themselves, the only way before fork became the default on Linux).
 
 Every mode writes a fresh table (nothing resumes). Rounds run the modes in rotating order so a
 busy phase of a shared machine hits each; the table shows each mode's median wall time and its
@@ -56,11 +59,12 @@ def cpu_control(work: int = 4_000_000) -> float:
 
 
 def run_mode(mode: str) -> float:
-    workers = {"serial": 0, "1 worker": 1, "2 workers": 2, "ray 2": 2}[mode]
+    workers = {"serial": 0, "1 worker": 1, "2 workers": 2, "2 spawned": 2, "ray 2": 2}[mode]
     with tempfile.TemporaryDirectory() as out:
         start = time.perf_counter()
         records = run_sweep(CONFIG, out, workers=workers,
-                            ray="local" if mode.startswith("ray") else None, progress=False)
+                            ray="local" if mode.startswith("ray") else None, progress=False,
+                            start_method="spawn" if mode == "2 spawned" else None)
         wall = time.perf_counter() - start
     assert len(records) == 40 and all(r.success for r in records), [r.aborted for r in records]
     return wall
@@ -73,7 +77,7 @@ def main() -> None:
     args = ap.parse_args()
     assert len(cells(CONFIG)) == 40
     prepare_cell(CONFIG, cells(CONFIG)[0])   # the serial baseline's warm-up, untimed
-    modes = ["serial", "2 workers", "1 worker"] + (["ray 2"] if args.ray else [])
+    modes = ["serial", "2 workers", "1 worker", "2 spawned"] + (["ray 2"] if args.ray else [])
     times: dict[str, list[float]] = {m: [] for m in modes}
     controls = []
     for r in range(args.rounds):
