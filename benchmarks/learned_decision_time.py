@@ -5,7 +5,9 @@ For each agent count: warehouse-10-20-10-2-1 even-1 (first N rows), the learned 
 into building the windows + the network (``scores``) and the shield (PIBT kernel, priorities,
 fallback). PIBT (greedy, swap) is timed the same way on the same steps' states; PBS's decision
 time is its first (planning) call on the start state, then following the plan costs ~0. Medians
-and 90th percentiles over the steps. Pin it to one core with ``taskset -c 0``.
+and 90th percentiles over the steps. Pin it to one core with ``taskset -c 0``. The CPU column
+is the thread's CPU time (``time.thread_time``) of the same ``act`` calls: on a machine shared
+with other jobs the wall-clock p90 measures preemption, the CPU time what one core spends.
 
     taskset -c 0 python benchmarks/learned_decision_time.py --agents 100,300,450
 """
@@ -28,9 +30,9 @@ def main() -> int:
     p.add_argument("--steps", type=int, default=60)
     p.add_argument("--pbs-limit", type=float, default=30.0)
     args = p.parse_args()
-    print("| N | learned+shield ms (median / p90) | of which scores | of which shield | "
-          "PIBT ms (median / p90) | PBS first call s |")
-    print("|---:|---:|---:|---:|---:|---:|")
+    print("| N | learned+shield ms (median / p90) | its CPU ms (median / p90) | of which scores "
+          "| of which shield | PIBT ms (median / p90) | PBS first call s |")
+    print("|---:|---:|---:|---:|---:|---:|---:|")
     for n in (int(x) for x in args.agents.split(",")):
         scen = "warehouse-10-20-10-2-1-even-1"
         env = mapf_env.parallel_env("warehouse-10-20-10-2-1", scen, num_agents=n,
@@ -40,14 +42,16 @@ def main() -> int:
         for pol in (learned, pibt):
             pol.reset(env, seed=0)
             pol.act(env, {a: None for a in env.agents})  # warm-up (numba, caches)
-        total, scores, shield, greedy = [], [], [], []
+        total, cpu, scores, shield, greedy = [], [], [], [], []
         for _ in range(args.steps):
             obs = {a: None for a in env.agents}
             t0 = time.perf_counter()
             pibt.act(env, obs)
             t1 = time.perf_counter()
+            c1 = time.thread_time()
             actions = learned.act(env, obs)
             t2 = time.perf_counter()
+            cpu.append(time.thread_time() - c1)
             greedy.append(t1 - t0)
             total.append(t2 - t1)
             scores.append(learned.last_timing["scores_s"])
@@ -63,7 +67,7 @@ def main() -> int:
         def q(x):
             x = 1e3 * np.asarray(x)
             return f"{np.median(x):.2f} / {np.percentile(x, 90):.2f}"
-        print(f"| {n} | {q(total)} | {q(scores)} | {q(shield)} | {q(greedy)} | "
+        print(f"| {n} | {q(total)} | {q(cpu)} | {q(scores)} | {q(shield)} | {q(greedy)} | "
               f"{pbs_s:.2f} ({res.status}) |", flush=True)
     return 0
 
