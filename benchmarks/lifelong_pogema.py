@@ -1,12 +1,17 @@
 """POGEMA's lifelong warehouse protocol in mapf_env: mean throughput next to the published numbers.
 
-Instances: ``../shared/pogema-warehouse/lmapf_instances.json.gz`` (POGEMA 1.4's
-``get_lifelong_targets_xy`` for seeds 0..127 and 32..192 agents on ``wfi_warehouse``): each
-agent's start and goal sequence runs as an explicit checkpoint sequence in
+Instances: POGEMA 1.4.0's own draws (:func:`mapf_env.maps.pogema.pogema_instance`, pinned by
+golden values from POGEMA) for seeds 0..127 and 32..192 agents on ``wfi_warehouse``, marked as
+POGEMA-benchmark's experiment config marks it (``--layout experiment``, the default: starts at
+the 192 station cells, goals beside the shelves, corridors neither) or as the raw-data copy in
+``../shared/pogema-warehouse/wfi_warehouse.pogema.txt`` marks it (``--layout raw``: the draws of
+``lmapf_instances.json.gz``, corridors open to starts and goals, stations goals, shelf sides
+starts). Each agent's start and goal sequence runs as an explicit checkpoint sequence in
 ``parallel_env(..., task_mode="lifelong", max_cycles=256)``; throughput is goals reached per step
-summed over agents (``EpisodeRecord.throughput``, POGEMA's ``avg_throughput``). Published means
-(``published_means.csv``): Follower (learned) and RHCR from the POGEMA benchmark, run on
-instances of an earlier POGEMA generator (same rule, other draws: compare means).
+summed over agents (``EpisodeRecord.throughput``, POGEMA's ``avg_throughput``: goals reached over
+the episode / ``max_episode_steps``). Published means (``published_means.csv``): Follower
+(learned) and RHCR from the POGEMA benchmark, run with an earlier POGEMA (same rule, other
+draws: compare means).
 
 Also printed per agent count: the *free-flow bound*, the throughput if every agent walked its
 sequence on shortest paths with nobody in the way (an upper bound for any policy on these
@@ -21,13 +26,13 @@ conflicts, so for them the two rules execute the same moves (docs/lifelong.md).
     python benchmarks/lifelong_pogema.py --seeds 16 --policies pibt rhcr
     python benchmarks/lifelong_pogema.py --model runs/policy.zip   # add a learned policy
     python benchmarks/lifelong_pogema.py --json out.json --chart throughput.png
+    python benchmarks/lifelong_pogema.py --layout raw              # the shared file's marking
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import gzip
 import json
 import os
 import sys
@@ -41,6 +46,7 @@ sys.path.insert(0, str(REPO))
 
 import mapf_env  # noqa: E402
 from mapf_env.evaluation import run_episode  # noqa: E402
+from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance  # noqa: E402
 from mapf_env.policies import make_policy  # noqa: E402
 
 COUNTS = (32, 64, 96, 128, 160, 192)
@@ -80,14 +86,55 @@ def free_flow(grid, inst: dict) -> float:
     return total / STEPS
 
 
+def draw_instances(folder: Path, layout: str, counts, seeds: int):
+    """(grid, [instance dicts]) for POGEMA's lifelong warehouse, drawn as POGEMA 1.4.0 draws."""
+    text = (folder / "wfi_warehouse.pogema.txt").read_text()
+    pmap = parse_pogema_map(experiment_layout(text) if layout == "experiment" else text,
+                            name="wfi_warehouse")
+    out = []
+    for n in counts:
+        for seed in range(seeds):
+            starts, seqs = pogema_instance(pmap, n, seed, max_episode_steps=STEPS)
+            out.append({"seed": seed, "num_agents": n, "starts": starts, "goal_sequences": seqs})
+    return pmap.grid, out
+
+
 def make_env(grid, inst: dict):
     return mapf_env.parallel_env(grid, None, starts=inst["starts"], goals=inst["goal_sequences"],
                                  task_mode="lifelong", max_cycles=STEPS)
 
 
+def counts_chart(path: str, counts, specs, results: dict, pub: dict, seeds: int,
+                 layout: str) -> None:
+    """Mean throughput against the agent count: our policies, the published means, the bound."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5.2, 3.4), dpi=100)
+    ax.plot(counts, [results["free_flow"][n] for n in counts], color="0.6", ls=":",
+            label="free-flow bound")
+    for algo, style in (("Follower", "--"), ("RHCR", "--")):
+        if algo in pub:
+            ax.plot(counts, [pub[algo].get(n, (np.nan,))[0] for n in counts], ls=style,
+                    marker="x", label=f"{algo} (published)")
+    for spec in specs:
+        ax.plot(counts, [np.mean([r[0] for r in results["policies"][spec][n]]) for n in counts],
+                marker="o", label=f"{spec} (ours)")
+    ax.set_xlabel("agents")
+    ax.set_ylabel("throughput (goals / step)")
+    ax.set_xticks(list(counts))
+    ax.set_title(f"POGEMA lifelong warehouse, {layout} marking, {seeds} seeds", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+    plt.close(fig)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", help="the pogema-warehouse folder")
+    parser.add_argument("--layout", choices=("experiment", "raw"), default="experiment",
+                        help="which marking of the map's start/goal cells (module docstring)")
     parser.add_argument("--agents", type=int, nargs="+", default=list(COUNTS))
     parser.add_argument("--seeds", type=int, default=128, help="first N seeds (default 128)")
     parser.add_argument("--policies", nargs="+", default=["pibt", "rhcr"])
@@ -96,22 +143,22 @@ def main(argv: list[str] | None = None) -> int:
                         help="seconds per planner call for planning policies (default 1)")
     parser.add_argument("--json", help="write all episode throughputs and times here")
     parser.add_argument("--chart", help="write a throughput-over-steps chart (largest count)")
+    parser.add_argument("--chart-counts", help="write a mean-throughput-per-agent-count chart "
+                                               "(ours, the published means, the free-flow bound)")
     args = parser.parse_args(argv)
 
     folder = data_dir(args.data)
-    with gzip.open(folder / "lmapf_instances.json.gz") as fh:
-        data = json.loads(fh.read())
-    grid = mapf_env.load_map(folder / "wfi_warehouse.map")
+    grid, all_instances = draw_instances(folder, args.layout, [8] + list(args.agents), args.seeds)
+    data = {"instances": all_instances}
     pub = published(folder)
     specs = list(args.policies) + ([args.model] if args.model else [])
     policies = {spec: make_policy(spec, time_limit=args.time_limit) for spec in specs}
     # warm-up: numba compilation / cache loading stays out of the timings
-    first = data["instances"][0]
-    small = {"starts": first["starts"][:8], "goal_sequences": first["goal_sequences"][:8]}
+    small = data["instances"][0]
     for policy in policies.values():
         run_episode(make_env(grid, small), policy, seed=0)
 
-    results: dict = {"seeds": args.seeds, "policies": {}, "free_flow": {}}
+    results: dict = {"seeds": args.seeds, "layout": args.layout, "policies": {}, "free_flow": {}}
     chart_records = {}
     for n in args.agents:
         instances = [x for x in data["instances"] if x["num_agents"] == n][:args.seeds]
@@ -150,6 +197,8 @@ def main(argv: list[str] | None = None) -> int:
         print("| " + " | ".join(cells) + " |")
     if args.json:
         Path(args.json).write_text(json.dumps(results, indent=1) + "\n")
+    if args.chart_counts:
+        counts_chart(args.chart_counts, args.agents, specs, results, pub, args.seeds, args.layout)
     if args.chart and chart_records:
         from mapf_env.evaluation.plots import plot_throughput_over_steps
 

@@ -117,3 +117,39 @@ def test_repair__new_goals_planned_between_replans_without_conflicts():
     assert sum(s.collisions for s in rec.steps) == 0
     plain = run_episode(env, make_policy("rhcr:repair=false"), seed=5)
     assert sum(s.collisions for s in plain.steps) == 0
+
+
+def test_fallback__pibt_after_failed_calls_with_backoff():
+    # a node budget of 1 makes PBS fail whenever the root plan has a collision in the window;
+    # PIBT then drives for period * 2**(k-1) steps after the k-th failure in a row (cap 20)
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    env = mapf_env.parallel_env(grid, None, num_agents=30, goals="warehouse",
+                                task_mode="lifelong", max_cycles=80)
+    policy = make_policy("rhcr:max_hl_nodes=1:fallback_cap=20")
+    rec = run_episode(env, policy, seed=1)
+    assert rec.num_steps == 80 and sum(s.collisions for s in rec.steps) == 0
+    assert rec.planner_failures > 0 and sum(rec.goals_reached) > 0
+    calls = [(s.step, s.failure != "") for s in rec.steps if s.planner_called]
+    streak = 0
+    for (t, failed), (t_next, _) in zip(calls, calls[1:], strict=False):
+        if failed:
+            streak += 1
+            assert t_next - t == min(20, 5 * 2 ** (streak - 1))   # PIBT drove in between
+        else:
+            streak = 0
+    driven = sum(1 for s in rec.steps if s.plan_source == "policy")
+    assert driven == policy.fallback_steps_taken > 0
+    # without the fallback every step after a failure calls PBS again
+    waiting = run_episode(env, make_policy("rhcr:max_hl_nodes=1:fallback=wait"), seed=1)
+    assert waiting.planner_calls > rec.planner_calls
+
+
+def test_fallback_options_checked():
+    with pytest.raises(PlannerError):
+        RHCRPolicy(fallback="lacam")
+    with pytest.raises(PlannerError):
+        RHCRPolicy(fallback_steps=0)
+    with pytest.raises(PlannerError):
+        RHCRPolicy(fallback_steps=8, fallback_cap=4)
+    assert RHCRPolicy().planner.max_hl_nodes == 300
+    assert RHCRPolicy(max_hl_nodes=None).planner.max_hl_nodes is None

@@ -12,8 +12,23 @@ old plan (it waits at its reached goal) and is repaired at the next step or repl
 everyone at the next period. The plan therefore stays conflict-free up to the next replanning
 step, and the env executes it exactly.
 
+When a replanning call fails (PBS's priority tree exhausted, its node budget ``max_hl_nodes``
+spent, or the time limit hit), the policy does not wait and call PBS again at the next step,
+which at high density made every step a failed call (160 agents: 1,279 failed calls, 216 s for
+one episode). With ``fallback="pibt"`` (default) it drops the windowed plan and drives all agents
+with PIBT (:class:`~mapf_env.policies.pibt.PIBTPolicy`, one step kernel, conflict-free) for
+``fallback_steps`` steps (default ``period``), counting the failing step as the first; then it
+calls PBS again. Consecutive failures back off: after the k-th failed call in a row PIBT drives
+``fallback_steps * 2**(k-1)`` steps, at most ``fallback_cap`` (default 64); a solved call resets
+the count. Each failed call costs at most the node budget (``max_hl_nodes``, default 300
+priority-tree nodes here; the solved calls of the POGEMA warehouse runs took a median of about
+110-150 and at most about 240), so where PBS keeps failing (192 agents on POGEMA's warehouse)
+the episode costs a handful of failed calls instead of one per step. ``fallback="wait"`` keeps the plain expert's rule
+(follow the previous plan while the positions agree, else wait; call PBS at the next step).
+
 ``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` is the plain periodic
-expert (``ExpertPolicy(RHCR(), replan="periodic")``).
+expert (``ExpertPolicy(RHCR(), replan="periodic")``), and ``"rhcr:max_hl_nodes=200"`` bounds
+each PBS call by priority-tree nodes.
 """
 
 from __future__ import annotations
@@ -23,11 +38,13 @@ from typing import Any, cast
 import numpy as np
 
 from mapf_env.core.instance import Instance
+from mapf_env.errors import PlannerError
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, PathTable
 from mapf_env.planners.rhcr import RHCR
 from mapf_env.planners.sipp import SIPP
 from mapf_env.policies.base import ActInfo
 from mapf_env.policies.expert import ExpertPolicy, _check_plan_kernel, _Plan
+from mapf_env.policies.pibt import PIBTPolicy
 
 __all__ = ["RHCRPolicy"]
 
@@ -38,26 +55,56 @@ class RHCRPolicy(ExpertPolicy):
     Args:
         window, period: RHCR's ``w`` and ``h`` (:class:`~mapf_env.planners.rhcr.RHCR`).
         repair: plan agents with new goals between replanning steps (default True).
+        fallback: ``"pibt"`` (default) or ``"wait"``: what drives the agents after a failed
+            replanning call (module docstring).
+        fallback_steps: steps driven by the fallback after a failure (default ``period``),
+            doubled after each further failure in a row up to ``fallback_cap`` (default 64).
+        max_hl_nodes: PBS's priority-tree node budget per call (default 300; None: unbounded).
         time_limit, seed, name: as :class:`ExpertPolicy`.
-        **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options.
+        **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options
+            (``max_hl_nodes``, ``conflict_selection``, ``max_ll_nodes``).
 
     Attributes:
         repairs: agents given a repaired path in the current episode.
+        fallback_steps_taken: steps driven by the fallback in the current episode.
     """
 
     def __init__(self, *, window: int = 5, period: int = 5, repair: bool = True,
+                 fallback: str = "pibt", fallback_steps: int | None = None,
+                 fallback_cap: int = 64, max_hl_nodes: int | None = 300,
                  time_limit: float = 60.0, seed: int | None = None, name: str | None = None,
                  **pbs_options: Any) -> None:
-        super().__init__(RHCR(window=window, period=period, **pbs_options), replan="periodic",
+        super().__init__(RHCR(window=window, period=period, max_hl_nodes=max_hl_nodes,
+                              **pbs_options), replan="periodic",
                          time_limit=time_limit, seed=seed, name=name or "rhcr")
+        if fallback not in ("pibt", "wait"):
+            raise PlannerError(f"expected fallback 'pibt' or 'wait', found {fallback!r}")
+        steps = self.period if fallback_steps is None else fallback_steps
+        if isinstance(steps, bool) or int(steps) < 1:
+            raise PlannerError(f"expected fallback_steps >= 1, found {fallback_steps!r}")
         self.repair = bool(repair)
+        self.fallback = fallback
+        self.fallback_steps = int(steps)
+        if isinstance(fallback_cap, bool) or int(fallback_cap) < self.fallback_steps:
+            raise PlannerError(f"expected fallback_cap >= fallback_steps ({self.fallback_steps}), "
+                               f"found {fallback_cap!r}")
+        self.fallback_cap = int(fallback_cap)
+        self._pibt = PIBTPolicy(seed=seed, name="rhcr-fallback") if fallback == "pibt" else None
         self.repairs = 0
+        self.fallback_steps_taken = 0
         self._since = 0
+        self._left = 0   # fallback steps still to drive
+        self._streak = 0   # failed calls in a row
 
     def reset(self, env: Any, seed: int | None = None) -> None:
         super().reset(env, seed)
+        if self._pibt is not None:
+            self._pibt.reset(env, seed)
         self.repairs = 0
+        self.fallback_steps_taken = 0
         self._since = 0
+        self._left = 0
+        self._streak = 0
 
     def _needs_plan(self, instance: Instance) -> bool:
         plan = self._plan
@@ -69,10 +116,18 @@ class RHCRPolicy(ExpertPolicy):
         super()._call_planner(instance, agents, info)
         if info.plan_source == "new":
             self._since = 0
+            self._streak = 0
+        elif info.failure and self._pibt is not None:
+            self._plan = None   # PIBT drives until the next call; no stale windowed plan
+            self._plan_agents = []
+            self._left = min(self.fallback_cap, self.fallback_steps << min(self._streak, 30))
+            self._streak += 1
 
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         if not self._ready:
             self.reset(env)
+        if self._left > 0:
+            return self._fallback_act(env, observations, ActInfo(plan_source="policy"))
         if self.repair and self._plan is not None:
             instance = env.unwrapped.instance()
             if not self._needs_plan(instance):
@@ -81,7 +136,19 @@ class RHCRPolicy(ExpertPolicy):
                     self._repair(instance, changed)
         actions = super().act(env, observations)
         self._since += 1
+        if self._left > 0:   # this step's call failed: PIBT moves from this step on
+            assert self.last_info is not None
+            return self._fallback_act(env, observations, self.last_info)
         return actions
+
+    def _fallback_act(self, env: Any, observations: dict[str, Any],
+                      info: ActInfo) -> dict[str, int]:
+        assert self._pibt is not None
+        self._left -= 1
+        self.fallback_steps_taken += 1
+        info.plan_source = "policy"
+        self.last_info = info
+        return self._pibt.act(env, observations)
 
     def _repair(self, instance: Instance, changed: np.ndarray) -> None:
         plan = self._plan
