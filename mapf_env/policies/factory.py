@@ -4,7 +4,7 @@
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
   options after colons: ``"cbs:heuristic=wdg:reasoning=target+corridor"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
-* ``"pibt"`` (options ``swap``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
+* ``"pibt"`` (options ``swap``, ``fill_budget``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
   env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
   plan every step);
 * ``"learned"`` -> the bundled learned model run through the collision shield
@@ -75,11 +75,15 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         from mapf_env.policies.pibt import PIBTPolicy
 
         unknown = sorted(set(options) | set(planner_options))
-        unknown = [k for k in unknown if k != "swap"]
+        unknown = [k for k in unknown if k not in ("swap", "fill_budget")]
         if unknown:
-            raise MapfEnvError(f"expected options of policy 'pibt' among ['swap'], found {unknown}")
-        swap = bool({**planner_options, **options}.get("swap", True))
-        return PIBTPolicy(swap=swap, seed=seed, name=str(spec) if options else None)
+            raise MapfEnvError(f"expected options of policy 'pibt' among ['fill_budget', "
+                               f"'swap'], found {unknown}")
+        merged = {**planner_options, **options}
+        budget = merged.get("fill_budget")
+        return PIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
+                          name=str(spec) if options else None,
+                          fill_budget=None if budget is None else int(budget))
     if name == "learned":
         from mapf_env.policies.learned import make_learned
 
