@@ -152,4 +152,6 @@ def test_fallback_options_checked():
     with pytest.raises(PlannerError):
         RHCRPolicy(fallback_steps=8, fallback_cap=4)
     assert RHCRPolicy().planner.max_hl_nodes == 300
+    assert RHCRPolicy().planner.window == 10 and RHCRPolicy().period == 5
     assert RHCRPolicy(max_hl_nodes=None).planner.max_hl_nodes is None
+

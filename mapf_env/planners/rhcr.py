@@ -35,7 +35,8 @@ class RHCR(PBS):
     """Windowed PBS with a replanning period (module docstring).
 
     Args:
-        window: ``w``, the steps within which collisions are resolved (default 5).
+        window: ``w``, the steps within which collisions are resolved (default 10, as in
+            POGEMA-benchmark's RHCR runs; 5 in the previous session's runs).
         period: ``h``, steps between replanning (default 5, at most ``window``); read by
             :class:`~mapf_env.policies.ExpertPolicy` with ``replan="periodic"``.
         conflict_selection, max_hl_nodes, max_ll_nodes: as :class:`PBS`.
@@ -43,7 +44,7 @@ class RHCR(PBS):
 
     name = "rhcr"
 
-    def __init__(self, *, window: int = 5, period: int = 5, conflict_selection: str = "latest",
+    def __init__(self, *, window: int = 10, period: int = 5, conflict_selection: str = "latest",
                  max_hl_nodes: int | None = None, max_ll_nodes: int = 10_000_000) -> None:
         super().__init__(conflict_selection=conflict_selection, max_hl_nodes=max_hl_nodes,
                          max_ll_nodes=max_ll_nodes, window=window)

@@ -20,11 +20,13 @@ with PIBT (:class:`~mapf_env.policies.pibt.PIBTPolicy`, one step kernel, conflic
 ``fallback_steps`` steps (default ``period``), counting the failing step as the first; then it
 calls PBS again. Consecutive failures back off: after the k-th failed call in a row PIBT drives
 ``fallback_steps * 2**(k-1)`` steps, at most ``fallback_cap`` (default 64); a solved call resets
-the count. Each failed call costs at most the node budget (``max_hl_nodes``, default 300
-priority-tree nodes here; the solved calls of the POGEMA warehouse runs took a median of about
-110-150 and at most about 240), so where PBS keeps failing (192 agents on POGEMA's warehouse)
-the episode costs a handful of failed calls instead of one per step. ``fallback="wait"`` keeps the plain expert's rule
-(follow the previous plan while the positions agree, else wait; call PBS at the next step).
+the count. Each call is bounded by ``max_hl_nodes`` priority-tree nodes (default 300; on POGEMA's
+warehouse at window 10 the solved calls took a median of about 110-150 nodes at 96 agents and
+about 250-280 at 128, at most about 630). Where PBS keeps failing (192 agents on POGEMA's
+warehouse) an episode therefore costs a handful of failed calls instead of one per step.
+``"rhcr:max_hl_nodes=1000"`` fails less often at 128 agents, at about twice the time.
+``fallback="wait"`` keeps the plain expert's rule (follow the previous plan while the positions
+agree, else wait; call PBS at the next step).
 
 ``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` is the plain periodic
 expert (``ExpertPolicy(RHCR(), replan="periodic")``), and ``"rhcr:max_hl_nodes=200"`` bounds
@@ -69,7 +71,7 @@ class RHCRPolicy(ExpertPolicy):
         fallback_steps_taken: steps driven by the fallback in the current episode.
     """
 
-    def __init__(self, *, window: int = 5, period: int = 5, repair: bool = True,
+    def __init__(self, *, window: int = 10, period: int = 5, repair: bool = True,
                  fallback: str = "pibt", fallback_steps: int | None = None,
                  fallback_cap: int = 64, max_hl_nodes: int | None = 300,
                  time_limit: float = 60.0, seed: int | None = None, name: str | None = None,
