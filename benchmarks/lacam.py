@@ -25,6 +25,7 @@ Example (the docs/planners.md table)::
 from __future__ import annotations
 
 import argparse
+import ast
 import os
 import resource
 import statistics
@@ -39,8 +40,7 @@ import numpy as np
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))
 
-from mapf_env.core.distance import bfs_fill_many  # noqa: E402
-from mapf_env.core.instance import Instance  # noqa: E402
+from mapf_env.core.instance import _MATRIX_CACHE, Instance  # noqa: E402
 from mapf_env.maps import load_map, load_scenario, warehouse  # noqa: E402
 from mapf_env.maps.movingai import write_map, write_scenario  # noqa: E402
 from mapf_env.maps.scenarios import generate  # noqa: E402
@@ -73,11 +73,17 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--anytime-agents", default="100,300,400")
     p.add_argument("--generated", default="10-20-10-2-1:1000,10-20-10-2-1:2000,20-40-10-2-2:4000")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
+                   help="LaCAM option for the first/generated sections (repeatable)")
     args = p.parse_args(argv)
     args.agents = [int(a) for a in args.agents.split(",") if a]
     args.scen = [int(k) for k in args.scen.split(",") if k]
     args.anytime_agents = [int(a) for a in args.anytime_agents.split(",") if a]
     args.sections = set(args.sections.split(","))
+    args.lacam_opts = {}
+    for item in args.opt:
+        key, _, value = item.partition("=")
+        args.lacam_opts[key] = ast.literal_eval(value)
     return args
 
 
@@ -107,15 +113,15 @@ def run_lacam3(binary: str, map_path: Path, scen_path: Path, n: int, limit: floa
     return result
 
 
-def distance_tables_s(instance: Instance) -> float:
-    """Seconds to compute the instance's BFS tables from scratch (lacam3's times include them)."""
-    out = np.empty((instance.num_agents, instance.grid.num_cells), dtype=np.int32)
-    t0 = time.perf_counter()
-    bfs_fill_many(instance.grid.neighbors, instance.goals, out)
-    return time.perf_counter() - t0
+def fresh(instance: Instance) -> Instance:
+    """The same instance without any cached distance tables, so that the planner's time
+    includes building them (lacam3's times include its own)."""
+    _MATRIX_CACHE.clear()
+    return Instance(instance.grid, instance.starts, instance.goals, name=instance.name)
 
 
 def solve(planner, instance: Instance, limit: float, seed: int) -> dict:
+    instance = fresh(instance)
     cpu0, t0 = time.process_time(), time.perf_counter()
     result = planner.solve(instance, time_limit=limit, seed=seed)
     wall, cpu = time.perf_counter() - t0, time.process_time() - cpu0
@@ -171,10 +177,10 @@ def section_pibt(args, grid, scens) -> None:
 
 
 def step_time(inst: Instance, swap: bool, seed: int) -> float:
-    grid, dist, n = inst.grid, inst.heuristics(), inst.num_agents
+    grid, dist, n = inst.grid, inst.goal_distances(), inst.num_agents
     rng = np.random.default_rng(seed)
     cells = inst.starts.copy()
-    prios = init_priorities(dist[np.arange(n), cells], grid.num_cells)
+    prios = init_priorities(inst.shortest_path_lengths(), grid.num_cells)
     scratch, prefs = PIBTScratch(grid.num_cells, n), np.empty((n, 5))
     out = np.empty(n, dtype=np.int32)
     times = []
@@ -196,25 +202,28 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
     print(f"\n## LaCAM first solution vs lacam3 --no-star (limit {args.time_limit:g} s)")
     print("| N | files | ours solved | ours median s (wall / CPU) | lacam3 solved "
           "| lacam3 median s (comp_time / CPU) | lacam3 in issue | ours SOC even-1 "
-          "| lacam3 SOC even-1 | mean SOC ours / lacam3 |")
-    print("|---|---|---|---|---|---|---|---|---|---|")
-    planner = make_planner("lacam", anytime=False)
+          "| lacam3 SOC even-1 | mean SOC ours / lacam3 | files ours <= lacam3 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    planner = make_planner("lacam", anytime=False, **args.lacam_opts)
+    print(f"ours: {planner!r}")
     for n in args.agents:
         ours_t, ours_c, cpp_t, cpp_c, ours_ok, cpp_ok, files = [], [], [], [], 0, 0, 0
         soc1 = cpp1 = "-"
         ours_soc, cpp_soc = [], []
+        pairs = []  # (ours, lacam3) first SOC per file where both solved
+        ours_raw = []
         for scen, path in zip(scens, scen_paths, strict=True):
             if scen.num_agents < n:
                 continue
             files += 1
             inst = scen.instance(grid, num_agents=n)
-            tables = distance_tables_s(inst)
             r = solve(planner, inst, args.time_limit, args.seed)
             if r["status"] == "solved":
                 ours_ok += 1
-                ours_t.append(r["wall"] + tables)
-                ours_c.append(r["cpu"] + tables)
+                ours_t.append(r["wall"])
+                ours_c.append(r["cpu"])
                 ours_soc.append(r["soc"])
+                ours_raw.append(r["first_soc"])
                 if path.stem.endswith("even-1"):
                     soc1 = str(r["soc"])
             if args.lacam3:
@@ -226,10 +235,15 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
                     cpp_soc.append(c["soc"])
                     if path.stem.endswith("even-1"):
                         cpp1 = str(c["soc"])
+                    if r["status"] == "solved":
+                        pairs.append((r["soc"], c["soc"]))
         print(f"| {n} | {files} | {ours_ok}/{files} | {med(ours_t)} / {med(ours_c)} | "
               f"{cpp_ok}/{files if args.lacam3 else 0} | {med(cpp_t)} / {med(cpp_c)} | "
-              f"{LACAM3_FIRST_S.get(n, '-')} | {soc1} | {cpp1} | {soc_ratio(ours_soc, cpp_soc)} |",
-              flush=True)
+              f"{LACAM3_FIRST_S.get(n, '-')} | {soc1} | {cpp1} | {soc_ratio(ours_soc, cpp_soc)} | "
+              f"{sum(a <= b for a, b in pairs)}/{len(pairs)} |", flush=True)
+        print("  per file SOC ours (search's own first SOC): "
+              + ", ".join(f"{a} ({b})" for a, b in zip(ours_soc, ours_raw, strict=True))
+              + "; lacam3: " + ", ".join(str(c) for c in cpp_soc), flush=True)
 
 
 def section_anytime(args, grid, scens, map_path, scen_paths) -> None:
@@ -256,15 +270,15 @@ def section_generated(args) -> None:
     print(f"| map | N | ours status ({args.time_limit:g} s) | ours s (wall / CPU, incl. tables) "
           "| ours SOC/LB | lacam3 s (comp_time / CPU) | lacam3 SOC/LB |")
     print("|---|---|---|---|---|---|---|")
-    planner = make_planner("lacam", anytime=False)
+    planner = make_planner("lacam", anytime=False, **args.lacam_opts)
+    print(f"ours: {planner!r}")
     for item in args.generated.split(","):
         spec, n = item.split(":")
         grid = warehouse(spec)
         scen = generate(grid, int(n), kind="random", seed=args.seed)
         inst = scen.instance(grid)
-        tables = distance_tables_s(inst)
         r = solve(planner, inst, args.time_limit, args.seed)
-        ours = (f"{r['wall'] + tables:.2f} / {r['cpu'] + tables:.2f}",
+        ours = (f"{r['wall']:.2f} / {r['cpu']:.2f}",
                 f"{r['soc'] / r['lb']:.3f}" if r["status"] == "solved" else "-")
         cpp = ("-", "-")
         if args.lacam3:

@@ -92,9 +92,16 @@ def test_lacam__budgets_end_in_a_status_never_a_hang():
 
 def test_lacam__warehouse_first_solution_and_anytime(warehouse_map):
     inst = warehouse(2, 200)
-    first = make_planner("lacam").solve(inst, time_limit=60.0, seed=0)
-    _check(inst, first)
-    assert first.stats.extra["first_sum_of_costs"] == first.stats.sum_of_costs
+    raw = make_planner("lacam", polish=0).solve(inst, time_limit=60.0, seed=0)
+    _check(inst, raw)
+    assert raw.stats.extra["first_sum_of_costs"] == raw.stats.sum_of_costs
+    assert "polish_steps" not in raw.stats.extra
+    # the default polishes the same first solution with 40 LNS steps: never a higher SOC
+    polished = make_planner("lacam").solve(inst, time_limit=60.0, seed=0)
+    _check(inst, polished)
+    assert polished.stats.extra["first_sum_of_costs"] == raw.stats.sum_of_costs
+    assert polished.stats.extra["polish_steps"] == 40
+    assert polished.stats.sum_of_costs <= raw.stats.sum_of_costs
 
 
 def test_lacam__deterministic_for_a_seed():

@@ -112,7 +112,8 @@ class Instance:
         """``(num_agents, cells)`` int32: BFS distance to each agent's goal (read-only, cached;
         ``UNREACHABLE`` for blocked and unreachable cells)."""
         if not self._heuristics:
-            self._heuristics.append(_goal_matrix(self.grid, self.goals))
+            rows = self._rows[0] if self._rows else None  # converting beats a second BFS
+            self._heuristics.append(_goal_matrix(self.grid, self.goals, rows))
         return self._heuristics[0]
 
     def goal_distances(self) -> DistanceRows:
@@ -187,10 +188,12 @@ def _cached(kind: str, grid: GridMap, goals: np.ndarray, build: Callable[[], Any
     return table
 
 
-def _goal_matrix(grid: GridMap, goals: np.ndarray) -> np.ndarray:
-    """Read-only ``(agents, cells)`` int32 BFS distances to ``goals`` on ``grid`` (LRU-cached)."""
+def _goal_matrix(grid: GridMap, goals: np.ndarray, rows: DistanceRows | None = None,
+                 ) -> np.ndarray:
+    """Read-only ``(agents, cells)`` int32 BFS distances to ``goals`` on ``grid`` (LRU-cached;
+    converted from ``rows``, the same distances in the compact store, when given)."""
     def build() -> np.ndarray:
-        table = grid.distance_matrix(goals)
+        table = grid.distance_matrix(goals) if rows is None else rows.as_int32()
         table.setflags(write=False)
         return table
     return _cached("int32", grid, goals, build)

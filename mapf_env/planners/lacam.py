@@ -62,6 +62,7 @@ __all__ = ["LaCAM"]
 RANDOM_INSERT_INIT = 0.001  # known successor: push the start instead (lacam3 CLI default)
 RANDOM_PICK = 0.01          # after a solution: expand a random open node (lacam3 default)
 LNS_SHARE = 4.0             # anytime: seconds of LNS per second of LaCAM* search
+POLISH_MAX_AGENTS = 1000    # first-solution mode: LNS polish only up to this many agents
 
 
 @nb.njit(cache=True, nogil=True)
@@ -140,10 +141,19 @@ class LaCAM:
         swap: lacam3's swap operation inside PIBT (default True).
         scatter: guide paths (SUO) that PIBT prefers (default True).
         scatter_margin: guide paths are at most this much longer than shortest (lacam3: 10).
+        scatter_gain: guide-path passes stop once a pass lowers the collision count by less
+            than this fraction (0: lacam3's rule, while it falls at all).
+        scatter_deep: guide-path search ties go deeper first (None: above 1,000 agents, where
+            it saves about 40 % of the guide-path time; :mod:`mapf_env.planners.scatter`).
         pibt_num: PIBT runs per successor, the best by ``edge cost + h`` kept (lacam3: 10, in
             threads; here sequential).
         refine: in anytime mode, interleave LNS (:mod:`mapf_env.planners.lns`) with the
             LaCAM* search (default True; lacam3's refiners).
+        polish: first-solution mode only: this many LNS steps on the first solution before it
+            is returned (default 40; 0 returns the search's solution as found). The SOC never
+            rises; ``stats.extra["first_sum_of_costs"]`` keeps the search's own SOC. Skipped
+            above :data:`POLISH_MAX_AGENTS` agents (LNS's int32 distance tables and SIPP steps
+            grow with N) and when the time limit is reached.
         max_nodes: high-level node budget (None: unlimited).
 
     Deterministic for a given ``seed`` (tie-breaking noise, constraint order, random
@@ -153,8 +163,9 @@ class LaCAM:
     name = "lacam"
 
     def __init__(self, *, anytime: bool = False, swap: bool = True, scatter: bool = True,
-                 scatter_margin: int = 10, pibt_num: int = 1, refine: bool = True,
-                 max_nodes: int | None = None) -> None:
+                 scatter_margin: int = 10, scatter_gain: float = 0.05,
+                 scatter_deep: bool | None = None, pibt_num: int = 1, refine: bool = True,
+                 polish: int = 40, max_nodes: int | None = None) -> None:
         if max_nodes is not None and int(max_nodes) < 1:
             raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
         if int(pibt_num) < 1:
@@ -165,13 +176,21 @@ class LaCAM:
         self.swap = bool(swap)
         self.scatter = bool(scatter)
         self.scatter_margin = int(scatter_margin)
+        if not 0.0 <= float(scatter_gain) < 1.0:
+            raise PlannerError(f"expected 0 <= scatter_gain < 1, found {scatter_gain}")
+        self.scatter_gain = float(scatter_gain)
+        self.scatter_deep = None if scatter_deep is None else bool(scatter_deep)
         self.pibt_num = int(pibt_num)
         self.refine = bool(refine)
+        if int(polish) < 0:
+            raise PlannerError(f"expected polish >= 0 LNS steps, found {polish}")
+        self.polish = int(polish)
         self.max_nodes = None if max_nodes is None else int(max_nodes)
 
     def __repr__(self) -> str:
         return (f"LaCAM(anytime={self.anytime}, swap={self.swap}, scatter={self.scatter}, "
-                f"max_nodes={self.max_nodes})")
+                f"scatter_gain={self.scatter_gain}, scatter_deep={self.scatter_deep}, "
+                f"pibt_num={self.pibt_num}, polish={self.polish}, max_nodes={self.max_nodes})")
 
     def solve(self, instance: Instance, *, time_limit: float = 60.0,
               seed: int | None = None) -> PlanResult:
@@ -190,6 +209,9 @@ class LaCAM:
             return PlanResult(status, [], stats)  # type: ignore[arg-type]
         if goal != search.first_goal or search.tree.g[goal] < search.first_sol:
             search.consider(search.paths(goal))  # the search improved the first goal path
+        if not self.anytime and self.polish > 0 and search.n <= POLISH_MAX_AGENTS:
+            search.polish(self.polish)
+            stats.runtime_s = deadline.elapsed()
         paths = search.best_paths
         soc = search.best_soc
         if search.refiner is not None:
@@ -243,7 +265,10 @@ class _Search:
             # like lacam3: guide paths may take at most half of the time limit
             budget = Deadline(max(1e-6, deadline.remaining() / 2))
             self.scatter = Scatter(self.neighbors, self.dist, instance.starts, self.goals,
-                                   margin=planner.scatter_margin, rng=rng, deadline=budget)
+                                   margin=planner.scatter_margin, rng=rng, deadline=budget,
+                                   min_gain=planner.scatter_gain,
+                                   deeper_first=(self.n > 1000 if planner.scatter_deep is None
+                                                 else planner.scatter_deep))
             stats.phase_s["scatter"] = budget.elapsed()
             stats.extra["scatter_collisions"] = self.scatter.collisions
             stats.extra["scatter_passes"] = self.scatter.passes
@@ -322,6 +347,20 @@ class _Search:
             self.best_paths, self.best_soc = paths, soc
             return True
         return False
+
+    def polish(self, steps: int) -> None:
+        """First-solution mode: up to ``steps`` LNS steps on the best solution (stopping at the
+        time limit); the result replaces it only when its SOC is lower."""
+        t0 = self.deadline.elapsed()
+        refiner = LNSRefiner(self.instance, self.best_paths, self.rng)
+        for _ in range(steps):
+            if self.deadline.expired():
+                break
+            refiner.step(self.deadline.end)
+        self.consider(list(refiner.paths))
+        self.stats.extra["polish_steps"] = refiner.steps
+        self.stats.extra["polish_accepted"] = refiner.accepted
+        self.stats.phase_s["polish"] = self.deadline.elapsed() - t0
 
     def _refine(self) -> None:
         """One LNS step on the best solution (anytime mode); an improvement also enters the
