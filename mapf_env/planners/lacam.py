@@ -62,7 +62,7 @@ __all__ = ["LaCAM"]
 RANDOM_INSERT_INIT = 0.001  # known successor: push the start instead (lacam3 CLI default)
 RANDOM_PICK = 0.01          # after a solution: expand a random open node (lacam3 default)
 LNS_SHARE = 4.0             # anytime: seconds of LNS per second of LaCAM* search
-POLISH_MAX_AGENTS = 1000    # first-solution mode: LNS polish only up to this many agents
+POLISH_MAX_AGENTS = 500     # first-solution mode: LNS polish only up to this many agents
 
 
 @nb.njit(cache=True, nogil=True)
