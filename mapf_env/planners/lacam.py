@@ -411,11 +411,7 @@ class _Search:
         who, where = queue.popleft()
         depth = len(who)
         if depth < self.n:
-            order = self.tree.order[node]
-            if order is None:
-                order = np.argsort(-self.tree.prios[node], kind="stable")
-                self.tree.order[node] = order
-            agent = int(order[depth])
+            agent = int(self._order(node)[depth])
             row = self.neighbors[self.tree.configs[node, agent]]
             options = row[row >= 0]  # the wait column is the cell itself
             who_next = (*who, agent)
@@ -423,6 +419,15 @@ class _Search:
                 queue.append((who_next, (*where, cell)))
             self.stats.ll_generated += int(options.shape[0])
         return who, where
+
+    def _order(self, node: int) -> np.ndarray:
+        """The node's agents by decreasing priority, ties by id (constraint order and PIBT's
+        order; computed once per node)."""
+        order = self.tree.order[node]
+        if order is None:
+            order = np.argsort(-self.tree.prios[node], kind="stable")
+            self.tree.order[node] = order
+        return order
 
     def _generate(self, node: int, constraint: tuple[tuple, tuple]) -> np.ndarray | None:
         """PIBT's successor of ``node`` under the constraint (None when PIBT fails). With
@@ -443,7 +448,7 @@ class _Search:
             self.stats.ll_calls += 1
             _, ok = pibt_step(self.neighbors, cfg, self.prefs, tree.prios[node],
                               swap=self.planner.swap, goal_dist=self.dist, preset=self.preset,
-                              scratch=self.scratch, out=out)
+                              scratch=self.scratch, out=out, order=self._order(node))
             if not ok:
                 continue
             if self.planner.pibt_num == 1:

@@ -182,7 +182,7 @@ def _prepare(i, cells, prefs, neighbors, cand, candp, ncand):
 
 
 @nb.njit(cache=True, nogil=True)
-def _pibt_kernel(neighbors, cells, prefs, priorities, goal_dist, dist_row, swap, nxt,
+def _pibt_kernel(neighbors, cells, prefs, order, goal_dist, dist_row, swap, nxt,
                  occ_now, occ_next, cand, candp, ncand, kidx, partner, stack):
     """Core of :func:`pibt_step` (module docstring). ``nxt`` holds presets (>= 0) or -1 and
     receives the result; ``occ_now``/``occ_next`` (cells,) must be -1 and are left -1."""
@@ -197,7 +197,6 @@ def _pibt_kernel(neighbors, cells, prefs, priorities, goal_dist, dist_row, swap,
             if occ_next[v] != NO_AGENT or (j != NO_AGENT and j != i and nxt[j] == cells[i]):
                 ok = False
             occ_next[v] = i
-    order = np.argsort(-priorities, kind="mergesort")
     if ok:
         for top in order:
             if nxt[top] >= 0:
@@ -328,7 +327,8 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
               goal_dist: np.ndarray | DistanceRows | None = None,
               dist_row: np.ndarray | None = None,
               preset: np.ndarray | None = None, scratch: PIBTScratch | None = None,
-              out: np.ndarray | None = None) -> tuple[np.ndarray, bool]:
+              out: np.ndarray | None = None, order: np.ndarray | None = None,
+              ) -> tuple[np.ndarray, bool]:
     """One PIBT step (module docstring): ``(next_cells, ok)``.
 
     Args:
@@ -343,6 +343,8 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
         preset: ``(N,)`` int32 fixed next cells (-1 = free), for LaCAM's constraints.
         scratch: reusable work arrays (:class:`PIBTScratch`).
         out: where to write the next cells (``(N,)`` int32); a fresh array when None.
+        order: the agents by decreasing priority, ties by id (``np.argsort(-priorities,
+            kind="stable")``, int64), when the caller has it already (LaCAM keeps one per node).
     """
     cells = np.ascontiguousarray(cells, dtype=np.int32)
     num_agents = cells.shape[0]
@@ -363,8 +365,10 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
         nxt.fill(-1)
     else:
         nxt[:] = preset
+    if order is None:
+        order = np.argsort(-np.asarray(priorities, dtype=np.float64), kind="stable")
     ok = _pibt_kernel(neighbors, cells, np.asarray(prefs, dtype=np.float64),
-                      np.asarray(priorities, dtype=np.float64), goal_dist,
+                      np.asarray(order, dtype=np.int64), goal_dist,
                       np.asarray(dist_row, dtype=np.int32), bool(swap), nxt, scratch.occ_now,
                       scratch.occ_next, scratch.cand, scratch.candp, scratch.ncand, scratch.kidx,
                       scratch.partner, scratch.stack)
