@@ -145,6 +145,9 @@ class LaCAM:
             than this fraction (0: lacam3's rule, while it falls at all).
         scatter_deep: guide-path search ties go deeper first (None: above 1,000 agents, where
             it saves about 40 % of the guide-path time; :mod:`mapf_env.planners.scatter`).
+        scatter_share: the guide paths stop after this share of the remaining time (None:
+            lacam3's half up to 1,000 agents, a third above, where the search itself needs
+            seconds: about 3 s CPU at 4,000 agents).
         pibt_num: PIBT runs per successor, the best by ``edge cost + h`` kept (lacam3: 10, in
             threads; here sequential).
         refine: in anytime mode, interleave LNS (:mod:`mapf_env.planners.lns`) with the
@@ -164,7 +167,8 @@ class LaCAM:
 
     def __init__(self, *, anytime: bool = False, swap: bool = True, scatter: bool = True,
                  scatter_margin: int = 10, scatter_gain: float = 0.05,
-                 scatter_deep: bool | None = None, pibt_num: int = 1, refine: bool = True,
+                 scatter_deep: bool | None = None, scatter_share: float | None = None,
+                 pibt_num: int = 1, refine: bool = True,
                  polish: int = 40, max_nodes: int | None = None) -> None:
         if max_nodes is not None and int(max_nodes) < 1:
             raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
@@ -180,6 +184,9 @@ class LaCAM:
             raise PlannerError(f"expected 0 <= scatter_gain < 1, found {scatter_gain}")
         self.scatter_gain = float(scatter_gain)
         self.scatter_deep = None if scatter_deep is None else bool(scatter_deep)
+        if scatter_share is not None and not 0.0 < float(scatter_share) <= 1.0:
+            raise PlannerError(f"expected 0 < scatter_share <= 1, found {scatter_share}")
+        self.scatter_share = None if scatter_share is None else float(scatter_share)
         self.pibt_num = int(pibt_num)
         self.refine = bool(refine)
         if int(polish) < 0:
@@ -262,8 +269,12 @@ class _Search:
         stats.lower_bound = int(instance.shortest_path_lengths().sum())
         self.scatter: Scatter | None = None
         if planner.scatter and self.n > 0:
-            # like lacam3: guide paths may take at most half of the time limit
-            budget = Deadline(max(1e-6, deadline.remaining() / 2))
+            # like lacam3: guide paths may take at most half of the time left (a third above
+            # 1,000 agents, unless scatter_share says otherwise)
+            share = planner.scatter_share
+            if share is None:
+                share = 0.5 if self.n <= 1000 else 1.0 / 3.0
+            budget = Deadline(max(1e-6, deadline.remaining() * share))
             self.scatter = Scatter(self.neighbors, self.dist, instance.starts, self.goals,
                                    margin=planner.scatter_margin, rng=rng, deadline=budget,
                                    min_gain=planner.scatter_gain,
