@@ -126,15 +126,17 @@ def test_scatter__guide_paths_are_simple_bounded_paths_start_to_goal():
 
     inst = warehouse(3, 80)
     dist = inst.heuristics()
-    sc = Scatter(inst.grid.neighbors, dist, inst.starts, inst.goals, margin=4,
-                 rng=np.random.default_rng(0))
-    assert sc.passes >= 2 and sc.collisions >= 0
-    for i in range(inst.num_agents):
-        path = sc.flat[sc.offsets[i]: sc.offsets[i] + sc.lengths[i]]
-        assert path[0] == inst.starts[i] and path[-1] == inst.goals[i]
-        assert len(set(path.tolist())) == len(path)  # no cell twice, no waits
-        assert len(path) - 1 <= dist[i, inst.starts[i]] + 4
-        assert validate_solution(Instance(inst.grid, path[:1], path[-1:]), [path]) == []
+    compact = inst.goal_distances().table  # uint16 rows, as LaCAM passes them
+    for deeper_first in (True, False):  # the default (cell-id ties) last: checked below
+        sc = Scatter(inst.grid.neighbors, compact, inst.starts, inst.goals, margin=4,
+                     rng=np.random.default_rng(0), deeper_first=deeper_first)
+        assert sc.passes >= 2 and sc.collisions >= 0
+        for i in range(inst.num_agents):
+            path = sc.flat[sc.offsets[i]: sc.offsets[i] + sc.lengths[i]]
+            assert path[0] == inst.starts[i] and path[-1] == inst.goals[i]
+            assert len(set(path.tolist())) == len(path)  # no cell twice, no waits
+            assert len(path) - 1 <= dist[i, inst.starts[i]] + 4
+            assert validate_solution(Instance(inst.grid, path[:1], path[-1:]), [path]) == []
     # the boost: an agent on its guide path prefers the path's next cell
     prefs = np.zeros((inst.num_agents, 5))
     sc.apply(inst.starts, inst.grid.neighbors, prefs)
