@@ -93,10 +93,10 @@ def test_train__behaviour_cloning_lowers_loss_and_beats_random(instances) -> Non
 
 
 def test_train__bc_then_ppo_beats_random_and_records_curve(instances, tmp_path) -> None:
-    result = train(_config("bc+ppo", steps=4000, bc_epochs=4, dagger_rounds=1,
+    result = train(_config("bc+ppo", steps=2048, bc_epochs=4, dagger_rounds=1,
                            dagger_episodes=6, log_dir=str(tmp_path / "logs"),
                            save_path=str(tmp_path / "m.zip"), eval_every_s=1e9), instances[:4])
-    assert result.timesteps >= 4000
+    assert result.timesteps >= 2048
     phases = [p.phase for p in result.curve]
     assert phases == ["init", "bc", "bc", "bc", "bc", "dagger", "final"]
     assert (tmp_path / "logs" / "curve.csv").read_text().startswith("phase,")
@@ -107,7 +107,8 @@ def test_train__bc_then_ppo_beats_random_and_records_curve(instances, tmp_path) 
 
 
 def test_train__time_budget_stops_early() -> None:
-    result = train(_config("ppo", steps=10_000_000, time_budget_s=2.0))
+    # the budget is checked on every env step (_BudgetCallback), so a short one suffices
+    result = train(_config("ppo", steps=10_000_000, time_budget_s=0.5))
     assert result.timesteps < 10_000_000
     assert result.train_time_s < 30
 

@@ -84,10 +84,12 @@ def test_failures_are_recorded_and_lose_no_other_cell(tmp_path):
     config = SweepConfig(maps=("empty-8-8",), scenarios=(None,), agents=(2,),
                          policies=("random", "py:sweep_fakes:hang", "py:sweep_fakes:crash",
                                    "py:sweep_fakes:boom", "pbs"),
-                         seeds=(0,), max_cycles=10, cell_time_limit=8.0, warmup=True)
+                         seeds=(0,), max_cycles=10, cell_time_limit=3.0, warmup=True)
+    # the hang costs the whole limit; 3 s is ~100x what the other cells' timed part (a 10-step
+    # episode, after the untimed imports and warm-up) takes on a loaded 2-core machine
     records = run_sweep(config, tmp_path, workers=2, progress=False)
     by_policy = {json.loads(r.params["cell"])[3]: r for r in records}
-    assert by_policy["py:sweep_fakes:hang"].aborted.startswith("timeout: cell over 8 s")
+    assert by_policy["py:sweep_fakes:hang"].aborted.startswith("timeout: cell over 3 s")
     assert by_policy["py:sweep_fakes:crash"].aborted.startswith("crashed: worker exited with "
                                                                  "code 3")
     assert by_policy["py:sweep_fakes:boom"].aborted == \
