@@ -20,6 +20,9 @@ its CPU time can exceed its wall time).
 Example (the docs/planners.md table)::
 
     nice python benchmarks/lacam.py --lacam3 /work/ext/lacam3/build/main --time-limit 10
+
+``--cpu-clock`` makes every clock of this process read CPU time (the planners' deadlines
+included), an estimate of an idle core on a shared machine; lacam3 keeps its own clock.
 """
 
 from __future__ import annotations
@@ -73,6 +76,9 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
     p.add_argument("--anytime-agents", default="100,300,400")
     p.add_argument("--generated", default="10-20-10-2-1:1000,10-20-10-2-1:2000,20-40-10-2-2:4000")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--cpu-clock", action="store_true",
+                   help="estimate for an idle core: every clock of this process (our deadlines "
+                        "and timers) reads CPU time; lacam3's figures stay its own")
     p.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                    help="LaCAM option for the first/generated sections (repeatable)")
     args = p.parse_args(argv)
@@ -306,6 +312,12 @@ def warm_up() -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
+    if args.cpu_clock:
+        # on a shared machine wall time is several times CPU time, and the planners split their
+        # time limit by the wall clock; reading CPU time everywhere approximates one idle core
+        time.perf_counter = time.process_time
+        print("--cpu-clock: our deadlines and 'wall' columns read CPU time (an estimate for an "
+              "idle core)")
     data = Path(args.data)
     map_path = data / "maps" / f"{MAP}.map"
     scen_paths = [data / "scen-even" / f"{MAP}-even-{k}.scen" for k in args.scen]

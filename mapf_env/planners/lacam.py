@@ -197,6 +197,7 @@ class LaCAM:
     def __repr__(self) -> str:
         return (f"LaCAM(anytime={self.anytime}, swap={self.swap}, scatter={self.scatter}, "
                 f"scatter_gain={self.scatter_gain}, scatter_deep={self.scatter_deep}, "
+                f"scatter_share={self.scatter_share}, "
                 f"pibt_num={self.pibt_num}, polish={self.polish}, max_nodes={self.max_nodes})")
 
     def solve(self, instance: Instance, *, time_limit: float = 60.0,
