@@ -92,9 +92,16 @@ def test_lacam__budgets_end_in_a_status_never_a_hang():
 
 def test_lacam__warehouse_first_solution_and_anytime(warehouse_map):
     inst = warehouse(2, 200)
-    first = make_planner("lacam").solve(inst, time_limit=60.0, seed=0)
-    _check(inst, first)
-    assert first.stats.extra["first_sum_of_costs"] == first.stats.sum_of_costs
+    raw = make_planner("lacam", polish=0).solve(inst, time_limit=60.0, seed=0)
+    _check(inst, raw)
+    assert raw.stats.extra["first_sum_of_costs"] == raw.stats.sum_of_costs
+    assert "polish_steps" not in raw.stats.extra
+    # the default polishes the same first solution with 40 LNS steps: never a higher SOC
+    polished = make_planner("lacam").solve(inst, time_limit=60.0, seed=0)
+    _check(inst, polished)
+    assert polished.stats.extra["first_sum_of_costs"] == raw.stats.sum_of_costs
+    assert polished.stats.extra["polish_steps"] == 40
+    assert polished.stats.sum_of_costs <= raw.stats.sum_of_costs
 
 
 def test_lacam__deterministic_for_a_seed():
@@ -119,15 +126,17 @@ def test_scatter__guide_paths_are_simple_bounded_paths_start_to_goal():
 
     inst = warehouse(3, 80)
     dist = inst.heuristics()
-    sc = Scatter(inst.grid.neighbors, dist, inst.starts, inst.goals, margin=4,
-                 rng=np.random.default_rng(0))
-    assert sc.passes >= 2 and sc.collisions >= 0
-    for i in range(inst.num_agents):
-        path = sc.flat[sc.offsets[i]: sc.offsets[i] + sc.lengths[i]]
-        assert path[0] == inst.starts[i] and path[-1] == inst.goals[i]
-        assert len(set(path.tolist())) == len(path)  # no cell twice, no waits
-        assert len(path) - 1 <= dist[i, inst.starts[i]] + 4
-        assert validate_solution(Instance(inst.grid, path[:1], path[-1:]), [path]) == []
+    compact = inst.goal_distances().table  # uint16 rows, as LaCAM passes them
+    for deeper_first in (True, False):  # the default (cell-id ties) last: checked below
+        sc = Scatter(inst.grid.neighbors, compact, inst.starts, inst.goals, margin=4,
+                     rng=np.random.default_rng(0), deeper_first=deeper_first)
+        assert sc.passes >= 2 and sc.collisions >= 0
+        for i in range(inst.num_agents):
+            path = sc.flat[sc.offsets[i]: sc.offsets[i] + sc.lengths[i]]
+            assert path[0] == inst.starts[i] and path[-1] == inst.goals[i]
+            assert len(set(path.tolist())) == len(path)  # no cell twice, no waits
+            assert len(path) - 1 <= dist[i, inst.starts[i]] + 4
+            assert validate_solution(Instance(inst.grid, path[:1], path[-1:]), [path]) == []
     # the boost: an agent on its guide path prefers the path's next cell
     prefs = np.zeros((inst.num_agents, 5))
     sc.apply(inst.starts, inst.grid.neighbors, prefs)

@@ -181,7 +181,7 @@ def focal_run(neighbors, h, start: int, goal: int, me: int, w: float, lower: int
             return NO_PATH
         if pos_cell.shape[0] > 0 and pos_cell[0] >= 0 and pos_cell[0] != start:
             return NO_PATH
-        if blocked(cons, slot_cell, slot_first, nxt, start, start, 0):
+        if blocked(cons, slot_cell, slot_first, nxt, start, start, np.int64(0)):
             return NO_PATH
         f0 = max(h[start], earliest)
         if f0 > length_max:
@@ -244,7 +244,7 @@ def focal_run(neighbors, h, start: int, goal: int, me: int, w: float, lower: int
             f = nt + (hv if hv > rest else rest)
             if f > length_max:
                 continue
-            if blocked(cons, slot_cell, slot_first, nxt, cell, v, nt):
+            if blocked(cons, slot_cell, slot_first, nxt, np.int64(cell), np.int64(v), nt):
                 continue
             # steps only: later visits of others to the goal are not charged (module docstring)
             conf = base_conf + cat_cost(cat_start, cat_data, goal_time, goal_agent, me, cell, v, nt)
