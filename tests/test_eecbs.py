@@ -23,8 +23,16 @@ from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners import make_planner
 from mapf_env.planners.astar import OccupancyTable, SpaceTimeAStar
-from mapf_env.planners.base import Deadline, path_costs
-from mapf_env.planners.cbs.eecbs import EECBS
+from mapf_env.planners.base import Deadline, PlannerStats, path_costs
+from mapf_env.planners.cbs.eecbs import EECBS, EECBSSearch, _branch_order
+from mapf_env.planners.cbs.node import CTNode
+from mapf_env.planners.constraints import (
+    CONFLICT_TARGET,
+    CONFLICT_VERTEX,
+    UNKNOWN,
+    Conflict,
+    Constraint,
+)
 from mapf_env.planners.focal import FocalSpaceTimeAStar
 from mapf_env.planners.validate import sum_of_costs, validate_solution
 
@@ -89,6 +97,22 @@ def test_focal__avoids_collisions_within_the_bound():
         result, lb = FocalSpaceTimeAStar(inst, w).plan_focal(0, rows, table)
         assert lb == 4 and 4 <= len(result.path) - 1 <= math.floor(w * 4)
         assert (_collisions(result.path, other) == 0) is collision_free
+
+
+def test_focal__later_visits_to_the_goal_are_not_charged():
+    # agent 1 waits below agent 0's goal and crosses it at t = 6, after agent 0 arrived (t = 2):
+    # only steps are charged, so agent 0 keeps its shortest path although w = 4 would admit
+    # waiting until the crossing is over (the high level splits that target conflict)
+    inst = _ascii_instance("""
+        ....
+        ....
+        ....
+    """, [(0, 0), (2, 2)], [(0, 2), (0, 3)])
+    cell = inst.grid.cell_id
+    other = np.array([cell(2, 2)] * 5 + [cell(1, 2), cell(0, 2), cell(0, 3)], dtype=np.int32)
+    table = OccupancyTable.from_paths([None, other], inst.grid.num_cells)
+    result, lb = FocalSpaceTimeAStar(inst, 4.0).plan_focal(0, np.zeros((0, 5), np.int64), table)
+    assert lb == 2 and result.path.tolist() == [cell(0, 0), cell(0, 1), cell(0, 2)]
 
 
 def _collisions(path: np.ndarray, other: np.ndarray) -> int:
@@ -201,3 +225,29 @@ def test_eecbs__expert_through_run_episode(warehouse_map, warehouse_even1):
     assert policy.planner.suboptimality == 1.5
     again = run_episode(env, policy)
     assert again.success
+
+
+def test_eecbs__target_split_offers_the_keep_off_branch_first():
+    # the branch in which the finished agent keeps its arrival (everybody else keeps off its
+    # goal) is generated, and offered to the bypass, first; other splits keep their order
+    stay = (Constraint.length_max(0, 5, 7),)
+    wait = (Constraint.length_min(0, 5, 7),)
+    target = Conflict(CONFLICT_TARGET, 0, 1, 5, -1, 7, UNKNOWN, wait, stay)
+    assert _branch_order(target) == (stay, wait)
+    first, second = (Constraint.vertex(0, 3, 2),), (Constraint.vertex(1, 3, 2),)
+    vertex = Conflict(CONFLICT_VERTEX, 0, 1, 3, -1, 2, UNKNOWN, first, second)
+    assert _branch_order(vertex) == (first, second)
+
+
+def test_eecbs__distance_to_go_counts_conflicting_pairs():
+    inst = _ascii_instance("""
+        ....
+    """, [(0, 0), (0, 1), (0, 2)], [(0, 3), (0, 2), (0, 1)])
+    search = EECBSSearch(EECBS().config, 1.2, inst, Deadline(math.inf),
+                         PlannerStats(algorithm="eecbs"))
+    node = CTNode(None, 0, (), {}, (), 0)
+    node.conflicts = np.array([[CONFLICT_VERTEX, 0, 1, 1, -1, 1], [CONFLICT_VERTEX, 1, 0, 2, -1, 2],
+                               [CONFLICT_VERTEX, 2, 0, 1, -1, 3]], dtype=np.int64)
+    assert search._distance(node) == 2
+    node.conflicts = node.conflicts[:0]
+    assert search._distance(node) == 0
