@@ -275,8 +275,10 @@ def run_cpp_eecbs(binary: str, map_path: Path, scen_path: Path, instance: Instan
         cmd = [binary, "-m", str(map_path), "-a", str(scen_path), "-k", str(instance.num_agents),
                "-t", str(time_limit), "--suboptimality", str(w), "-o", str(out), "-s", "0"]
         started = time.perf_counter()
-        try:  # it checks its cutoff between CT nodes only: a long low-level search overruns
-            subprocess.run(cmd, check=True, capture_output=True, timeout=time_limit + 30)
+        # its cutoff is CPU time, checked between CT nodes only: the wall-clock guard leaves
+        # room for a loaded machine (a process there gets a fraction of a core) and overruns
+        try:
+            subprocess.run(cmd, check=True, capture_output=True, timeout=3 * time_limit + 30)
             values = out.read_text().splitlines()[-1].split(",")
         except subprocess.TimeoutExpired:
             values = [str(time.perf_counter() - started), "0", "0", "0", "0", "-1", "-1"]
