@@ -68,6 +68,8 @@ __all__ = ["LowLevelResult", "OccupancyTable", "SpaceTimeAStar", "component_labe
 
 _blocked = blocked  # the name mdd.py imports
 
+_STAMP_MAX = int(np.iinfo(np.int32).max)  # hash-slot stamps are int32
+
 
 def _has_permanent_block(rows: np.ndarray) -> bool:
     return bool(len(rows)) and bool(np.any((rows[:, 4] >= INF_TIME)
@@ -210,7 +212,7 @@ class SpaceTimeAStar:
     # -- workspace management -------------------------------------------------------------------
     def _next_stamp(self) -> None:
         self._stamp += 1
-        if self._stamp >= np.iinfo(np.int32).max:
+        if self._stamp >= _STAMP_MAX:
             self._hstamp[:] = 0
             self._stamp = 1
 
