@@ -17,7 +17,9 @@ it prefers fewer collisions with the other agents' paths.
   error (ten times the mean cost error when that mean is at least one). ``f^ >= f`` always.
 
 Three lists: CLEANUP by ``f``, OPEN by ``f^``, FOCAL (the nodes of OPEN with
-``f^ <= w * min f^``) by ``d``. With ``LB`` the smallest ``f`` in CLEANUP: expand FOCAL's best if
+``f^ <= w * min f^``) by ``d``; ties as in the authors' code: CLEANUP by ``(f, d, f^, h)``, OPEN
+by ``(f^, f, d, h)``, FOCAL by ``(d, f, f^, h)``, then the newest node. (FOCAL by ``(d, f^, f)``
+took 46 CPU s and 13,321 generated CT nodes on even-5 at N = 400, against 10 s and 2,185.) With ``LB`` the smallest ``f`` in CLEANUP: expand FOCAL's best if
 its ``g <= w * LB``, else OPEN's best if its ``g <= w * LB``, else CLEANUP's best (which raises
 ``LB``). **Guarantee**: every node has ``g <= w * lb`` (each path within ``w`` of its own bound;
 bypassed paths are checked against the node's bounds), so whichever node is chosen has
@@ -147,9 +149,9 @@ class EECBSSearch:
         ver = node.data["ver"] = node.data.get("ver", 0) + 1
         d, f, fhat, h, tie = self._distance(node), node.f, self._fhat(node), node.h, -node.serial
         heapq.heappush(self.lists[_CLEANUP], (f, d, fhat, h, tie, ver, node))
-        heapq.heappush(self.lists[_OPEN], (fhat, d, f, h, tie, ver, node))
+        heapq.heappush(self.lists[_OPEN], (fhat, f, d, h, tie, ver, node))
         if self.fhat_min >= 0 and fhat <= self.w * self.fhat_min:
-            heapq.heappush(self.lists[_FOCAL], (d, fhat, f, h, tie, ver, node))
+            heapq.heappush(self.lists[_FOCAL], (d, f, fhat, h, tie, ver, node))
 
     def _top(self, which: int) -> tuple | None:
         """The first live entry of a list (stale ones are dropped)."""
@@ -169,7 +171,7 @@ class EECBSSearch:
         if fhat != self.fhat_min:  # FOCAL's threshold moved: rebuild it from OPEN
             self.fhat_min = fhat
             limit = self.w * fhat
-            focal = [(e[1], e[0], e[2], e[3], e[4], e[5], e[6]) for e in self.lists[_OPEN]
+            focal = [(e[2], e[1], e[0], e[3], e[4], e[5], e[6]) for e in self.lists[_OPEN]
                      if e[0] <= limit and not e[6].data["closed"] and e[6].data["ver"] == e[5]]
             heapq.heapify(focal)
             self.lists[_FOCAL] = focal
