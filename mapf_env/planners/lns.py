@@ -57,6 +57,7 @@ class LNSRefiner:
         self.reset(paths)
         self.steps = 0
         self.accepted = 0
+        self._straight: dict[int, np.ndarray] = {}  # per agent, computed once (it never changes)
 
     def reset(self, paths: list[np.ndarray]) -> None:
         """Start from another solution."""
@@ -70,6 +71,9 @@ class LNSRefiner:
 
     def _straight_path(self, agent: int) -> np.ndarray:
         """A shortest path ignoring everybody (steepest descent of the distance table)."""
+        cached = self._straight.get(agent)
+        if cached is not None:
+            return cached
         nb = self.instance.grid.neighbors
         dist = self.dist[agent]
         cell = int(self.instance.starts[agent])
@@ -79,7 +83,9 @@ class LNSRefiner:
             row = row[row >= 0]
             cell = int(row[np.argmin(dist[row])])
             out.append(cell)
-        return np.array(out, dtype=np.int32)
+        path = np.array(out, dtype=np.int32)
+        self._straight[agent] = path
+        return path
 
     def _neighbourhood(self) -> np.ndarray:
         n = self.instance.num_agents
