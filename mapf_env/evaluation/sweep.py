@@ -89,6 +89,7 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, *, workers: int | Non
             this process once it has warmed up), ``"spawn"`` or ``"forkserver"`` (fresh
             interpreters that import and warm up themselves); see :mod:`.sweep_exec`.
     """
+    from mapf_env.evaluation.compile_notice import compiling_notice
     from mapf_env.evaluation.sweep_exec import make_executor
 
     out = Path(out)
@@ -108,16 +109,15 @@ def run_sweep(config: SweepConfig, out: str | os.PathLike, *, workers: int | Non
         bar.set_postfix_str(f"{record.map_name} {record.scenario} n={record.num_agents} "
                             f"{record.policy}")
 
-    with progress_bar(len(todo), config.name, enabled=progress) as bar:
-        if todo:
-            executor = make_executor(0 if not todo else workers, ray, len(pending),
-                                     start_method)
-            try:
-                if hasattr(executor, "prepare"):
-                    executor.prepare(config, todo)
+    if todo:
+        executor = make_executor(workers, ray, len(pending), start_method)
+        try:
+            if hasattr(executor, "prepare"):   # before the bar: forks with no bar thread alive
+                executor.prepare(config, todo, notice=compiling_notice if progress else None)
+            with progress_bar(len(todo), config.name, enabled=progress) as bar:
                 _schedule(config, pending, executor, finish)
-            finally:
-                executor.close()
+        finally:
+            executor.close()
     write_parquet(out)
     return [done[c.key] for c in grid if c.key in done]
 

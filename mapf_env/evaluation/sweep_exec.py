@@ -30,7 +30,8 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -120,20 +121,24 @@ class ProcessExecutor:
         """When the worker began the slot's cell (None: still starting up)."""
         return self._started.get(slot)
 
-    def prepare(self, config: SweepConfig, todo: Sequence[Cell]) -> None:
+    def prepare(self, config: SweepConfig, todo: Sequence[Cell],
+                notice: Callable[[], AbstractContextManager[Any]] | None = None) -> None:
         """Before the first cell, with ``fork``: warm up here what every worker would warm up
         (the env's kernels; each (map, built-in policy) of ``todo``, as :func:`prepare_cell`
-        does), then fork all workers, which inherit it. ``py:`` policies (user code) are not
-        built here: they warm up in their worker, where a crash costs only that cell."""
+        does), inside ``notice()`` (the CLI's "compiling kernels" heartbeat, whose thread has
+        ended before anything forks), then fork all workers, which inherit it. ``py:`` policies
+        (user code) are not built here: they warm up in their worker, where a crash costs only
+        that cell."""
         if self.start_method != "fork":
             return
-        warm_env()
-        seen: set[tuple] = set()
-        for cell in todo:
-            pair = cell.chain[0::2]
-            if pair not in seen and not cell.policy.startswith("py:"):
-                seen.add(pair)
-                prepare_cell(config, cell)
+        with (notice or contextlib.nullcontext)():
+            warm_env()
+            seen: set[tuple] = set()
+            for cell in todo:
+                pair = cell.chain[0::2]
+                if pair not in seen and not cell.policy.startswith("py:"):
+                    seen.add(pair)
+                    prepare_cell(config, cell)
         for slot in range(min(self.slots, len(todo))):
             self._spawn(slot)
 

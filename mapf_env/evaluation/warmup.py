@@ -50,7 +50,8 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
         num_agents: agents of the first episode (``max_cycles`` steps); where the map or the
             scenario has fewer, all of them (a generated scenario on a small map: one agent).
         step_agents: agents of a second, one-step episode (a first call on a larger instance is
-            still slower than the next ones); None skips it.
+            still slower than the next ones), at most one per 8 free cells of the map; None
+            skips it.
         once: skip a policy whose planner class was warmed up in this process already (the
             GUI's rule: every run would otherwise pay an episode).
     """
@@ -68,8 +69,9 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
     if not chosen:
         return False
     map = _tiny_map() if map is None else map
-    sizes = [(num_agents, max_cycles)] + ([(step_agents, 1)] if step_agents else [])
-    for n, cycles in sizes:
+
+    def episodes(n: int, cycles: int) -> int:
+        """Run every chosen policy once on ``n`` agents; returns the map's free cells."""
         try:
             env = mapf_env.parallel_env(map, scenario, num_agents=n, max_cycles=cycles)
         except MapfEnvError:   # a small scenario without that many agents: take all it has;
@@ -81,6 +83,13 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
                 run_episode(env, policy, seed=0)   # a real episode resets the policy again
         finally:
             env.close()
+        return env.grid.num_free_cells
+
+    free = episodes(num_agents, max_cycles)
+    if step_agents:
+        # at most one agent per 8 free cells: 30 agents on a small map (an 8x8 room) are a hard
+        # instance, and CBS spent its whole time limit there (a minute per sweep worker)
+        episodes(min(step_agents, max(1, free // 8)), 1)
     for policy in chosen:
         _solve_conflict_patterns(policy.planner, time_limit)
     return True
