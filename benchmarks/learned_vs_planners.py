@@ -15,7 +15,10 @@ decision time against the agent count):
 Decision time: the evaluator's ``action_time_s`` per step (one ``act`` call, the shield included),
 mean over all steps of all episodes, and the maximum; for the planners the first step holds the
 whole planning call. ``soc/lb``: sum of costs / sum of single-agent shortest paths, mean over
-solved episodes; ``soc/PBS`` and ``soc/LaCAM``: the mean ratio on the episodes both solved.
+solved episodes; ``soc/PBS`` and ``soc/LaCAM``: the mean ratio on the episodes both solved;
+``first/LaCAM first``: for LaCAM-based policies (``lacam:polish=0``, ``learned:shield=lacam``),
+the first planning call's search SOC before LNS polish over plain LaCAM's (does the learned
+guidance help LaCAM's search?).
 
     python benchmarks/learned_vs_planners.py warehouse --agents 100,300,450 --out runs/compare
     python benchmarks/learned_vs_planners.py pogema --agents 32,64,96,128,160,192 --out runs/compare
@@ -44,7 +47,8 @@ from mapf_env.maps import load_map
 from mapf_env.policies import make_policy
 
 DETERMINISTIC = ("cbs", "pbs", "pp")
-DEFAULT_POLICIES = "cbs,pbs,pibt,pibt:swap=false,lacam,learned,learned:shield=none"
+DEFAULT_POLICIES = ("cbs,pbs,pibt,pibt:swap=false,lacam,learned,learned:shield=none,"
+                    "learned:shield=lacam")
 POGEMA = Path(os.environ.get("MAPF_ENV_POGEMA", Path(__file__).resolve().parents[1] / ".." /
                              "shared" / "pogema-warehouse"))
 
@@ -57,11 +61,19 @@ def _row(suite, spec, n, instance, seed, rec, env, wall) -> dict:
     steps = max(1, rec.num_steps)
     times = [s.action_time_s for s in rec.steps] or [0.0]
     at_goal = env.unwrapped.at_goal
+    plans = [s for s in rec.steps if s.planner_stats is not None]
+    first = plans[0].planner_stats.extra.get("first_sum_of_costs", "") if plans else ""
     return {"suite": suite, "policy": spec, "agents": n, "instance": instance, "seed": seed,
             "success": int(rec.success), "isr": float(at_goal.mean()),
             "soc": rec.sum_of_costs, "lb": rec.lower_bound_soc, "steps": rec.num_steps,
             "mean_ms": 1e3 * rec.action_time_s / steps, "max_ms": 1e3 * max(times),
-            "aborted": rec.aborted, "wall_s": wall}
+            "aborted": rec.aborted, "wall_s": wall,
+            # planner calls, and the first call's search SOC before LNS polish (LaCAM)
+            "plans": len(plans), "first_soc": first}
+
+
+FIELDS = ["suite", "policy", "agents", "instance", "seed", "success", "isr", "soc", "lb",
+          "steps", "mean_ms", "max_ms", "aborted", "wall_s", "plans", "first_soc"]
 
 
 def warehouse_cells(args):
@@ -114,8 +126,11 @@ def run(args) -> list[dict]:
                 done.add((r["policy"], int(r["agents"]), r["instance"], int(r["seed"])))
     cells = warehouse_cells(args) if args.suite == "warehouse" else pogema_cells(args)
     seeds = args.seeds if args.suite == "warehouse" else [0]
-    fh = open(csv_path, "a", newline="")  # noqa: SIM115 (appended to cell by cell)
-    writer = None
+    # rewritten with today's columns (a CSV of an older version lacks the last ones)
+    fh = open(csv_path, "w", newline="")  # noqa: SIM115 (appended to cell by cell)
+    writer = csv.DictWriter(fh, fieldnames=FIELDS, restval="")
+    writer.writeheader()
+    writer.writerows(rows)
     failed_at: dict[str, int] = {}
     for n, name, make_env, inst in cells:
         for spec in args.policies:
@@ -143,10 +158,6 @@ def run(args) -> list[dict]:
                 for s in copies:
                     row = _row(args.suite, spec, n, name, s, rec, env, wall)
                     rows.append(row)
-                    if writer is None:
-                        writer = csv.DictWriter(fh, fieldnames=list(row))
-                        if fh.tell() == 0:
-                            writer.writeheader()
                     writer.writerow(row)
                 fh.flush()
                 print(f"{spec:24s} N={n:4d} {name:28s} seed={seed} success={int(rec.success)} "
@@ -183,9 +194,11 @@ def summarise(rows: list[dict]) -> tuple[str, dict]:
                 for r in rows if r["policy"] == policy and int(r["success"])}
 
     refs = {"pbs": ref("pbs"), "lacam": ref("lacam"), "pibt": ref("pibt")}
+    first_ref = {(int(r["agents"]), r["instance"], int(r["seed"])): float(r["first_soc"])
+                 for r in rows if r["policy"] == "lacam" and r.get("first_soc")}
     lines = ["| policy | N | episodes | success | ISR | soc/lb | soc/PBS | soc/LaCAM | soc/PIBT "
-             "| mean ms/step | max ms/step |", "|---|---:|---:|---:|---:|---:|---:|---:|---:|"
-             "---:|---:|"]
+             "| first/LaCAM first | mean ms/step | max ms/step |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     table = {}
     order = {p: k for k, p in enumerate(dict.fromkeys(r["policy"] for r in rows))}
     for (policy, n), rs in sorted(groups.items(), key=lambda x: (x[0][1], order[x[0][0]])):
@@ -195,6 +208,10 @@ def summarise(rows: list[dict]) -> tuple[str, dict]:
             vals = [float(r["soc"]) / table_ref[k] for r in ok
                     if (k := (n, r["instance"], int(r["seed"]))) in table_ref]
             ratio[name] = (float(np.mean(vals)), len(vals)) if vals else (float("nan"), 0)
+        # the planner's own first solution (before LNS polish) against plain LaCAM's
+        vals = [float(r["first_soc"]) / first_ref[k] for r in ok if r.get("first_soc")
+                and (k := (n, r["instance"], int(r["seed"]))) in first_ref]
+        ratio["first"] = (float(np.mean(vals)), len(vals)) if vals else (float("nan"), 0)
         soc_lb = float(np.mean([float(r["soc"]) / float(r["lb"]) for r in ok])) if ok else \
             float("nan")
         mean_ms = float(np.mean([float(r["mean_ms"]) for r in rs]))
@@ -209,7 +226,8 @@ def summarise(rows: list[dict]) -> tuple[str, dict]:
             return "-" if v[1] == 0 else f"{v[0]:.3f} ({v[1]})"
         lines.append(f"| {policy} | {n} | {len(rs)} | {success:.0%} ({len(ok)}) | {isr:.3f} | "
                      f"{soc_lb:.3f} | {fmt(ratio['pbs'])} | {fmt(ratio['lacam'])} | "
-                     f"{fmt(ratio['pibt'])} | {mean_ms:.2f} | {max_ms:.1f} |")
+                     f"{fmt(ratio['pibt'])} | {fmt(ratio['first'])} | {mean_ms:.2f} | "
+                     f"{max_ms:.1f} |")
     return "\n".join(lines), table
 
 

@@ -46,6 +46,7 @@ N = 450 on the warehouse spends most of the time inside PIBT and the preference 
 from __future__ import annotations
 
 from collections import deque
+from collections.abc import Callable
 
 import numba as nb
 import numpy as np
@@ -158,6 +159,9 @@ class LaCAM:
             above :data:`POLISH_MAX_AGENTS` agents (LNS's int32 distance tables and SIPP steps
             grow with N) and when the time limit is reached.
         max_nodes: high-level node budget (None: unlimited).
+        preferences: ``f(grid, cells, goals) -> (N, 5)`` move scores (higher first, ``-inf``
+            forbidden, all <= 0 so that guide paths still come first) that PIBT uses instead
+            of distance with seeded noise, e.g. a learned model's (None: distance, default).
 
     Deterministic for a given ``seed`` (tie-breaking noise, constraint order, random
     insertion), up to where the time limit cuts the search.
@@ -169,7 +173,8 @@ class LaCAM:
                  scatter_margin: int = 10, scatter_gain: float = 0.05,
                  scatter_deep: bool | None = None, scatter_share: float | None = None,
                  pibt_num: int = 1, refine: bool = True,
-                 polish: int = 40, max_nodes: int | None = None) -> None:
+                 polish: int = 40, max_nodes: int | None = None,
+                 preferences: Callable[..., np.ndarray] | None = None) -> None:
         if max_nodes is not None and int(max_nodes) < 1:
             raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
         if int(pibt_num) < 1:
@@ -193,6 +198,7 @@ class LaCAM:
             raise PlannerError(f"expected polish >= 0 LNS steps, found {polish}")
         self.polish = int(polish)
         self.max_nodes = None if max_nodes is None else int(max_nodes)
+        self.preferences = preferences
 
     def __repr__(self) -> str:
         return (f"LaCAM(anytime={self.anytime}, swap={self.swap}, scatter={self.scatter}, "
@@ -453,7 +459,10 @@ class _Search:
             self.preset[list(who)] = where
         best, best_f = None, 0
         for _ in range(self.planner.pibt_num):
-            greedy_preferences(self.neighbors, cfg, self.dist, rng=self.rng, out=self.prefs)
+            if self.planner.preferences is None:
+                greedy_preferences(self.neighbors, cfg, self.dist, rng=self.rng, out=self.prefs)
+            else:  # copied: the guide paths below write into the array
+                self.prefs[:] = self.planner.preferences(self.instance.grid, cfg, self.goals)
             if self.scatter is not None:
                 self.scatter.apply(cfg, self.neighbors, self.prefs)
             out = np.empty(self.n, dtype=np.int32)

@@ -9,7 +9,8 @@
   plan every step);
 * ``"learned"`` -> the bundled learned model run through the collision shield
   (:func:`mapf_env.policies.learned.make_learned`; options ``shield=none``, ``swap``,
-  ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``);
+  ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"``
+  plans with LaCAM whose PIBT calls rank moves by the model (:mod:`mapf_env.policies.learned_lacam`);
 * ``"rhcr"`` (``"rhcr:window=10:period=5"``, ``"rhcr:repair=false"``) ->
   :class:`~mapf_env.policies.rhcr.RHCRPolicy`: the windowed PBS of
   :mod:`mapf_env.planners.rhcr` every ``period`` steps, new goals repaired in between;
@@ -87,7 +88,7 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
     if name == "learned":
         from mapf_env.policies.learned import make_learned
 
-        return make_learned(options, seed=seed)
+        return make_learned(options, seed=seed, time_limit=time_limit)
     if name == "rhcr" and replan == "every_step":
         # RHCR replans every `period` steps (the planner's option), not every step, and
         # repairs agents with new goals in between (mapf_env.policies.rhcr)

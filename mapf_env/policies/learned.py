@@ -246,28 +246,40 @@ def env_agents(env: Any) -> list[str]:
 
 #: Options of the ``learned`` spec (``make_policy("learned:shield=none:temperature=0.5")``).
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
-                   "fallback_after", "team_fallback_after")
+                   "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit")
 
 
-def make_learned(options: dict[str, Any], seed: int | None = None) -> Any:
+def make_learned(options: dict[str, Any], seed: int | None = None,
+                 time_limit: float = 60.0) -> Any:
     """The ``learned`` policy of :func:`mapf_env.policies.make_policy`.
 
-    Options: ``shield`` (``pibt``, the default, or ``none``), ``swap`` (the shield's swap
-    operation, default true), ``heuristic_weight`` and ``fallback_after`` (the shield's
-    distance term and stall fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path; default the
-    bundled model), ``temperature`` and ``deterministic`` (unshielded decoding).
+    Options: ``shield`` (``pibt``, the default; ``none``; or ``lacam``: the model ranks the
+    moves inside LaCAM's configuration generator, which plans the episode and is followed,
+    :mod:`mapf_env.policies.learned_lacam`, with LaCAM's ``scatter``, ``polish`` and
+    ``time_limit`` as further options), ``swap`` (the swap operation, default true),
+    ``heuristic_weight`` and ``fallback_after`` (the shield's distance term and stall
+    fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
+    default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding).
     """
     unknown = sorted(set(options) - set(LEARNED_OPTIONS))
     if unknown:
         raise MapfEnvError(f"expected options of policy 'learned' among {list(LEARNED_OPTIONS)}, "
                            f"found {unknown}")
     shield = str(options.get("shield", "pibt")).lower()
-    if shield not in ("pibt", "none", "false"):
-        raise MapfEnvError(f"expected learned:shield=pibt or none, found {shield!r}")
+    if shield not in ("pibt", "none", "false", "lacam"):
+        raise MapfEnvError(f"expected learned:shield=pibt, none or lacam, found {shield!r}")
+    lacam_only = sorted({"scatter", "polish", "time_limit"} & set(options))
+    if lacam_only and shield != "lacam":
+        raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
     path = Path(options.get("model") or bundled_model_path())
     card: dict[str, Any] = {}
     if card_path(path).is_file():
         card = json.loads(card_path(path).read_text())
+    if shield == "lacam":
+        from mapf_env.policies.learned_lacam import make_learned_lacam
+
+        return make_learned_lacam(MLPScorer.load(path), options, card, seed=seed,
+                                  time_limit=time_limit)
     unshielded = shield in ("none", "false")
     name = "learned:shield=none" if unshielded else "learned"
     policy = load_learned(path, temperature=float(options.get("temperature", 1.0)),
