@@ -60,7 +60,7 @@ __all__ = ["PIBTScratch", "greedy_preferences", "init_priorities", "moves_to_act
 NO_AGENT = -1
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")  # inlined: faster steps
 def _degree(neighbors, cell):
     """Number of move neighbours (wait not counted)."""
     n = 0
@@ -70,7 +70,7 @@ def _degree(neighbors, cell):
     return n
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")  # inlined: faster steps
 def _dist(goal_dist, dist_row, agent, cell):
     return goal_dist[dist_row[agent], cell]
 
@@ -160,7 +160,7 @@ def _swap_partner(i, cells, cand, ncand, neighbors, goal_dist, dist_row, occ_now
     return -1
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")  # inlined: faster steps
 def _prepare(i, cells, prefs, neighbors, cand, candp, ncand):
     """Agent ``i``'s allowed cells, most preferred first (ties in action order)."""
     here = cells[i]
@@ -212,7 +212,7 @@ def _pibt_kernel(neighbors, cells, prefs, order, goal_dist, dist_row, swap, nxt,
     return ok
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")  # inlined: faster steps
 def _start(i, cells, prefs, neighbors, goal_dist, dist_row, swap, nxt, occ_now, cand, candp,
            ncand, kidx, partner):
     _prepare(i, cells, prefs, neighbors, cand, candp, ncand)
@@ -288,7 +288,7 @@ def _run(top, cells, prefs, neighbors, goal_dist, dist_row, swap, nxt, occ_now, 
     return True
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, inline="always")  # inlined: faster steps
 def _succeed(i, cells, swap, nxt, occ_next, kidx, partner):
     """``i`` secured its cell; with swap, after its first choice, pull its partner behind it."""
     if swap and kidx[i] == 0:
