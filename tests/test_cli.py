@@ -20,6 +20,15 @@ HELP_COMMANDS = [[], ["demo"], ["run"], ["bench"], ["bench", "thesis"], ["downlo
                      importlib.util.find_spec("torch") is None, reason="needs the rl extra"))]
 
 
+@pytest.fixture
+def no_charts(monkeypatch):
+    """`run` without its PNG charts (about 0.6 s of matplotlib a run) for the tests that check
+    records, not charts; test_cli__run_expert_episode and the demo test check the charts."""
+    import mapf_env.cli
+
+    monkeypatch.setattr(mapf_env.cli, "_write_charts", lambda records, out: [])
+
+
 @pytest.mark.parametrize("command", HELP_COMMANDS, ids=["top", "demo", "run", "bench",
                                                    "bench thesis", "download", "gui", "train"])
 def test_cli__help_everywhere(command, capsys):
@@ -90,7 +99,7 @@ def _table_cell(text: str, column: str) -> str:
 
 
 @VIZ
-def test_cli__run_random_with_replan_option(tmp_path, capsys):
+def test_cli__run_random_with_replan_option(no_charts, tmp_path, capsys):
     out = tmp_path / "random"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5", "--policy", "random",
                  "--seed", "3", "--max-cycles", "12", "--out", str(out), "--no-progress"]) == 0
@@ -102,7 +111,7 @@ def test_cli__run_random_with_replan_option(tmp_path, capsys):
 
 
 @VIZ
-def test_cli__run_on_deviation(tmp_path):
+def test_cli__run_on_deviation(no_charts, tmp_path):
     out = tmp_path / "dev"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "10", "--policy", "pbs",
                  "--replan", "on_deviation", "--out", str(out), "--no-progress"]) == 0
@@ -190,7 +199,7 @@ def test_cli__render_mp4_without_ffmpeg_fails_before_the_episode(monkeypatch, tm
 
 
 @VIZ
-def test_cli__run_warms_up_planner_policies_only(monkeypatch, tmp_path):
+def test_cli__run_warms_up_planner_policies_only(no_charts, monkeypatch, tmp_path):
     from mapf_env.evaluation import warmup
 
     calls = []
@@ -228,7 +237,7 @@ def test_cli__download_reports_unreachable_server(tmp_path, capsys):
     assert not any(p.is_file() and p.suffix in (".map", ".scen") for p in tmp_path.rglob("*"))
 
 
-def test_cli__records_are_valid_json(tmp_path):
+def test_cli__records_are_valid_json(no_charts, tmp_path):
     out = tmp_path / "r"
     main(["run", "--map", _map(), "--scen", _scen(), "--agents", "3", "--policy", "pbs",
           "--out", str(out), "--no-progress"])
@@ -237,7 +246,7 @@ def test_cli__records_are_valid_json(tmp_path):
 
 
 @VIZ
-def test_cli__planner_spec_switch_and_first_n_protocol(tmp_path):
+def test_cli__planner_spec_switch_and_first_n_protocol(no_charts, tmp_path):
     out = tmp_path / "spec"
     assert main(["run", "--map", _map(), "--scen", _scen(), "--agents", "5",
                  "--policy", "cbs:heuristic=wdg", "--switch", "always", "--out", str(out),
