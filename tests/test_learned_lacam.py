@@ -12,6 +12,7 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.evaluation import run_episode
 from mapf_env.planners import validate_solution
 from mapf_env.planners.lacam import LaCAM
+from mapf_env.planners.pibt import greedy_preferences
 from mapf_env.policies import make_policy
 from mapf_env.policies.learned import MLPScorer, bundled_model_path
 from mapf_env.policies.learned_lacam import LearnedPreferences
@@ -49,8 +50,17 @@ def test_preferences_rank_moves_and_forbid_walls(data_dir, scorer):
     walls = inst.grid.neighbors[inst.starts] < 0
     assert np.isneginf(out[walls]).all()
     assert np.isfinite(out[~walls]).all() and (out[~walls] <= 0).all()  # guide paths stay first
+    # a configuration LaCAM comes back to: its own ranking, distance plus noise in [0, 1)
     again = prefs(inst.grid, inst.starts, inst.goals)
-    assert again is out and prefs.calls == 1 and prefs.hits == 1  # cached per configuration
+    assert prefs.calls == 1 and prefs.hits == 1
+    dist = greedy_preferences(inst.grid.neighbors, inst.starts, inst.grid.distance_matrix(
+        inst.goals))
+    noise = dist[~walls] - again[~walls]
+    assert ((noise >= 0) & (noise < 1)).all() and np.isneginf(again[walls]).all()
+    model = LearnedPreferences(scorer, revisit="model")
+    first = model(inst.grid, inst.starts, inst.goals)
+    assert model(inst.grid, inst.starts, inst.goals) is first  # cached per configuration
+    np.testing.assert_array_equal(first, out)
     # w = 0: the model's own log-probabilities (each row sums to 1 in probability)
     raw = LearnedPreferences(scorer, heuristic_weight=0.0)(inst.grid, inst.starts, inst.goals)
     np.testing.assert_allclose(np.exp(raw).sum(axis=1), 1.0, rtol=1e-6)
@@ -91,3 +101,5 @@ def test_lacam_only_options_need_shield_lacam():
         make_policy("learned:polish=0")
     with pytest.raises(MapfEnvError):
         make_policy("learned:shield=lacam:bogus=1")
+    with pytest.raises(MapfEnvError):
+        make_policy("learned:shield=lacam:revisit=sometimes")

@@ -246,7 +246,8 @@ def env_agents(env: Any) -> list[str]:
 
 #: Options of the ``learned`` spec (``make_policy("learned:shield=none:temperature=0.5")``).
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
-                   "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit")
+                   "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
+                   "revisit")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None,
@@ -268,7 +269,7 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     shield = str(options.get("shield", "pibt")).lower()
     if shield not in ("pibt", "none", "false", "lacam"):
         raise MapfEnvError(f"expected learned:shield=pibt, none or lacam, found {shield!r}")
-    lacam_only = sorted({"scatter", "polish", "time_limit"} & set(options))
+    lacam_only = sorted({"scatter", "polish", "time_limit", "revisit"} & set(options))
     if lacam_only and shield != "lacam":
         raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
     path = Path(options.get("model") or bundled_model_path())

@@ -18,9 +18,14 @@ Preferences, for the configuration ``cells`` that LaCAM expands (all agents at o
   is <= 0, so LaCAM's guide paths (``scatter=True``, a bonus of 1) still come first where an
   agent stands on its guide path; the model ranks the other moves.
 
-There is no tie-breaking noise: LaCAM's completeness comes from its constraint trees, not from
-PIBT's randomness. Scores are cached per configuration (LaCAM calls PIBT again on a node it
-backtracks to), up to ``cache`` configurations per goal set.
+* only on a configuration's first expansion. When LaCAM generates from a configuration again
+  (its first successor was already known, or PIBT failed: the search backtracks to it), the
+  hook returns LaCAM's own ranking, distance with seeded noise (``revisit="distance"``,
+  default). With the model's ranking on every visit (``revisit="model"``) the search got stuck
+  where the model's moves cycle: on warehouse-10-20-10-2-1 even-4 at N = 100, 14,000 nodes in
+  30 s without a solution, against 199 nodes for plain LaCAM; with the default, 705 nodes.
+
+The model's scores are cached per configuration, up to ``cache`` configurations per goal set.
 """
 
 from __future__ import annotations
@@ -39,7 +44,7 @@ from mapf_env.policies.expert import ExpertPolicy
 from mapf_env.policies.learned import MLPScorer
 
 #: Options of ``learned:shield=lacam`` besides the ``learned`` spec's ``model``.
-LACAM_OPTIONS = ("heuristic_weight", "scatter", "polish", "swap", "time_limit")
+LACAM_OPTIONS = ("heuristic_weight", "scatter", "polish", "swap", "time_limit", "revisit")
 
 
 class LearnedPreferences:
@@ -52,7 +57,11 @@ class LearnedPreferences:
     """
 
     def __init__(self, scorer: MLPScorer, heuristic_weight: float = 3.0,
-                 cache: int = 4096) -> None:
+                 cache: int = 4096, revisit: str = "distance", seed: int | None = 0) -> None:
+        if revisit not in ("distance", "model"):
+            raise MapfEnvError(f"expected revisit='distance' or 'model', found {revisit!r}")
+        self.revisit = revisit
+        self._rng = np.random.default_rng(seed)
         if not float(heuristic_weight) >= 0:
             raise MapfEnvError(f"expected heuristic_weight >= 0, found {heuristic_weight!r}")
         self.scorer = scorer
@@ -78,6 +87,10 @@ class LearnedPreferences:
         if hit is not None:
             self.hits += 1
             self._cache.move_to_end(key)
+            if self.revisit == "distance":  # LaCAM came back to this node: its own ranking
+                assert self._observer is not None
+                return greedy_preferences(grid.neighbors, cells,
+                                          self._observer.distances(goals), rng=self._rng)
             return hit
         self.calls += 1
         prefs = self.compute(grid, cells, goals)
@@ -111,14 +124,17 @@ def make_learned_lacam(scorer: MLPScorer, options: dict[str, Any], card: dict[st
 
     Options: ``heuristic_weight`` (default: the card's shield weight, else 3), LaCAM's
     ``scatter`` (default true), ``polish`` (default 40 LNS steps on the first solution), ``swap``
-    (default true) and ``time_limit`` (seconds per planning call; default the caller's).
+    (default true), ``time_limit`` (seconds per planning call; default the caller's) and
+    ``revisit`` (``distance``, default, or ``model``: the ranking on a node LaCAM returns to).
     """
     shipped = card.get("shield", {})
     weight = float(options.get("heuristic_weight", shipped.get("heuristic_weight", 3.0)))
     planner = LaCAM(swap=bool(options.get("swap", True)),
                     scatter=bool(options.get("scatter", True)),
                     polish=int(options.get("polish", 40)),
-                    preferences=LearnedPreferences(scorer, weight))
+                    preferences=LearnedPreferences(scorer, weight,
+                                                   revisit=str(options.get("revisit", "distance")),
+                                                   seed=seed))
     label = ":".join(["learned:shield=lacam", *(f"{k}={options[k]}" for k in LACAM_OPTIONS
                                                if k in options)])
     return ExpertPolicy(planner, replan="on_deviation",
