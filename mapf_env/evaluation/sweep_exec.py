@@ -15,8 +15,9 @@ cell over its time limit; the slot gets a fresh worker on its next start); optio
   prepare`), so a worker, and the replacement of a killed one, starts in milliseconds with
   numba's kernels loaded; elsewhere (or ``start_method="spawn"``) each worker is a fresh
   interpreter that imports the package and warms up itself, which costs about 2 s per worker
-  and dominated sweeps of short cells. Nothing in this process runs threads when it forks (no
-  numba ``parallel=True`` kernel exists in the package).
+  and dominated sweeps of short cells. The package has no numba ``parallel=True`` kernel (so no
+  thread pool to fork), and the first workers fork before the progress bar starts; a
+  replacement for a killed worker forks while the bar may be running.
 * :class:`RayExecutor`: one Ray actor (1 CPU) per slot on the cluster that ``ray.init(address)``
   joins (``"auto"``: the running cluster, e.g. after ``ray start --head``; an existing
   ``ray.init`` in this process is reused); a dead actor is a crash, a killed one is replaced.
