@@ -45,3 +45,17 @@ def test_warm_up__on_a_map_smaller_than_its_default_sizes(monkeypatch):
     monkeypatch.setattr(mapf_env, "parallel_env", recording)
     warmup.warm_up(["pbs"], GridMap.from_ascii("...\n.@."), None)   # 5 free cells: 30 don't fit
     assert sizes == [5, 1]
+
+
+def test_warm_up__one_step_episode_has_at_most_one_agent_per_8_free_cells(monkeypatch):
+    # 30 agents on an 8x8 room are a hard instance: CBS's warm-up ran to its time limit there
+    sizes, make = [], mapf_env.parallel_env
+
+    def recording(*args, **kwargs):
+        env = make(*args, **kwargs)
+        sizes.append(len(env.possible_agents))
+        return env
+
+    monkeypatch.setattr(mapf_env, "parallel_env", recording)
+    warmup.warm_up(["cbs"], "empty-8-8", None)
+    assert sizes[:2] == [5, 8]
