@@ -155,3 +155,16 @@ def test_fallback_options_checked():
     assert RHCRPolicy().planner.window == 10 and RHCRPolicy().period == 5
     assert RHCRPolicy(max_hl_nodes=None).planner.max_hl_nodes is None
 
+
+
+def test_fallback_with_lanes():
+    from mapf_env.policies.lanes import LanePIBTPolicy
+
+    policy = make_policy("rhcr:max_hl_nodes=1:lanes=2")
+    assert isinstance(policy._pibt, LanePIBTPolicy) and policy._pibt.penalty == 2
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    env = mapf_env.parallel_env(grid, None, num_agents=30, goals="warehouse",
+                                task_mode="lifelong", max_cycles=40)
+    rec = run_episode(env, policy, seed=1)
+    assert rec.planner_failures > 0 and policy.fallback_steps_taken > 0
+    assert sum(s.collisions for s in rec.steps) == 0

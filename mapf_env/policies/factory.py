@@ -4,9 +4,10 @@
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
   options after colons: ``"cbs:heuristic=wdg:reasoning=target+corridor"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
-* ``"pibt"`` (options ``swap``, ``fill_budget``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per
-  env step with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT
-  plan every step);
+* ``"pibt"`` (options ``swap``, ``fill_budget``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`,
+  one PIBT step per env step with priorities kept across steps (``ExpertPolicy("pibt")`` would
+  rerun a whole PIBT plan every step); ``"pibt:lanes=2"`` ->
+  :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way corridor costs);
 * ``"learned"`` -> the bundled learned model run through the collision shield
   (:func:`mapf_env.policies.learned.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``);
@@ -75,12 +76,20 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         from mapf_env.policies.pibt import PIBTPolicy
 
         unknown = sorted(set(options) | set(planner_options))
-        unknown = [k for k in unknown if k not in ("swap", "fill_budget")]
+        unknown = [k for k in unknown if k not in ("swap", "fill_budget", "lanes")]
         if unknown:
             raise MapfEnvError(f"expected options of policy 'pibt' among ['fill_budget', "
-                               f"'swap'], found {unknown}")
+                               f"'lanes', 'swap'], found {unknown}")
         merged = {**planner_options, **options}
         budget = merged.get("fill_budget")
+        if "lanes" in merged:
+            from mapf_env.policies.lanes import LanePIBTPolicy
+
+            if budget is not None:
+                raise MapfEnvError("expected either 'lanes' or 'fill_budget' for policy 'pibt', "
+                                   "found both")
+            return LanePIBTPolicy(penalty=merged["lanes"], swap=bool(merged.get("swap", True)),
+                                  seed=seed, name=str(spec))
         return PIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
                           name=str(spec) if options else None,
                           fill_budget=None if budget is None else int(budget))

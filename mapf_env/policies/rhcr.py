@@ -62,6 +62,8 @@ class RHCRPolicy(ExpertPolicy):
         fallback_steps: steps driven by the fallback after a failure (default ``period``),
             doubled after each further failure in a row up to ``fallback_cap`` (default 64).
         max_hl_nodes: PBS's priority-tree node budget per call (default 300; None: unbounded).
+        lanes: the fallback is :class:`~mapf_env.policies.lanes.LanePIBTPolicy` with this lane
+            penalty (``"rhcr:lanes=2"``); None (default): plain PIBT.
         time_limit, seed, name: as :class:`ExpertPolicy`.
         **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options
             (``max_hl_nodes``, ``conflict_selection``, ``max_ll_nodes``).
@@ -73,7 +75,7 @@ class RHCRPolicy(ExpertPolicy):
 
     def __init__(self, *, window: int = 10, period: int = 5, repair: bool = True,
                  fallback: str = "pibt", fallback_steps: int | None = None,
-                 fallback_cap: int = 64, max_hl_nodes: int | None = 300,
+                 fallback_cap: int = 64, max_hl_nodes: int | None = 300, lanes: int | None = None,
                  time_limit: float = 60.0, seed: int | None = None, name: str | None = None,
                  **pbs_options: Any) -> None:
         super().__init__(RHCR(window=window, period=period, max_hl_nodes=max_hl_nodes,
@@ -91,7 +93,13 @@ class RHCRPolicy(ExpertPolicy):
             raise PlannerError(f"expected fallback_cap >= fallback_steps ({self.fallback_steps}), "
                                f"found {fallback_cap!r}")
         self.fallback_cap = int(fallback_cap)
-        self._pibt = PIBTPolicy(seed=seed, name="rhcr-fallback") if fallback == "pibt" else None
+        self._pibt: PIBTPolicy | None = None
+        if fallback == "pibt" and lanes is not None:
+            from mapf_env.policies.lanes import LanePIBTPolicy
+
+            self._pibt = LanePIBTPolicy(penalty=lanes, seed=seed, name="rhcr-fallback")
+        elif fallback == "pibt":
+            self._pibt = PIBTPolicy(seed=seed, name="rhcr-fallback")
         self.repairs = 0
         self.fallback_steps_taken = 0
         self._since = 0
