@@ -22,7 +22,7 @@ Rules (pinned by ``tests/test_lanes.py``):
   :class:`~mapf_env.policies.pibt.PIBTPolicy`. With ``penalty=0`` the ranking is plain PIBT's.
 
 Measured on POGEMA's lifelong warehouse (docs/lifelong.md): ``penalty=2`` raises PIBT's
-throughput by 7-60 % (most at high density) at about 3-4x PIBT's time per step.
+throughput by 7 % at 32 agents and by 50-56 % from 128 agents on, at 2-3x PIBT's time per step.
 """
 
 from __future__ import annotations
