@@ -319,7 +319,20 @@ class PIBTScratch:
         return self.occ_now.shape[0] == num_cells and self.cand.shape[0] == num_agents
 
 
-_NO_DIST = np.zeros((1, 1), dtype=np.int32)
+def _frozen(a: np.ndarray) -> np.ndarray:
+    """``a`` read-only (a view, no copy; ``a`` itself when it is read-only already). numba
+    compiles one specialisation per array type, and read-only is part of the type: cells and
+    distance tables reach the kernels read-only from some callers (``GridMap.neighbors``, the
+    env's positions, cached distance rows) and writable from others. Passing them read-only
+    keeps it to one compile per dtype (a cold run compiled the kernel tree three times)."""
+    if not a.flags.writeable:
+        return a
+    view = a.view()
+    view.flags.writeable = False
+    return view
+
+
+_NO_DIST = _frozen(np.zeros((1, 1), dtype=np.int32))
 
 
 def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
@@ -354,9 +367,9 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
                              "to goals); pass swap=False for preferences alone")
         if dist_row is None:
             dist_row = np.arange(num_agents, dtype=np.int32)
-        goal_dist = _table(goal_dist)[0]
+        table = _frozen(_table(goal_dist)[0])
     else:
-        goal_dist = _NO_DIST
+        table = _NO_DIST
         dist_row = np.zeros(num_agents, dtype=np.int32)
     if scratch is None or not scratch.fits(neighbors.shape[0], num_agents):
         scratch = PIBTScratch(neighbors.shape[0], num_agents)
@@ -367,8 +380,8 @@ def pibt_step(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray,
         nxt[:] = preset
     if order is None:
         order = np.argsort(-np.asarray(priorities, dtype=np.float64), kind="stable")
-    ok = _pibt_kernel(neighbors, cells, np.asarray(prefs, dtype=np.float64),
-                      np.asarray(order, dtype=np.int64), goal_dist,
+    ok = _pibt_kernel(_frozen(neighbors), _frozen(cells), np.asarray(prefs, dtype=np.float64),
+                      np.asarray(order, dtype=np.int64), table,
                       np.asarray(dist_row, dtype=np.int32), bool(swap), nxt, scratch.occ_now,
                       scratch.occ_next, scratch.cand, scratch.candp, scratch.ncand, scratch.kidx,
                       scratch.partner, scratch.stack)
@@ -418,8 +431,8 @@ def greedy_preferences(neighbors: np.ndarray, cells: np.ndarray,
     if out is None:
         out = np.empty((num_agents, NUM_ACTIONS), dtype=np.float64)
     table, unreachable = _table(goal_dist)
-    _greedy_kernel(neighbors, cells, table, np.asarray(dist_row, dtype=np.int32), noise,
-                   unreachable, out)
+    _greedy_kernel(_frozen(neighbors), _frozen(cells), _frozen(table),
+                   np.asarray(dist_row, dtype=np.int32), noise, unreachable, out)
     return out
 
 
