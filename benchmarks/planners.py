@@ -31,6 +31,7 @@ from __future__ import annotations
 import argparse
 import ast
 import csv
+import math
 import os
 import re
 import statistics
@@ -340,9 +341,11 @@ def print_summary(rows: list[Row], map_name: str) -> None:
     print("summary: median runtime over scenarios; 'C++ ref' = median of the authors' C++ code "
           "(PBS for pbs, CBSH2-RTC for cbs: issue 3; lacam3 first solution for lacam: issue 12) "
           "on even-1..5, standard selection; "
-          "ratio = median / C++ ref")
+          "ratio = median / C++ ref; cpu ratio = median CPU seconds / C++ ref (the EECBS "
+          "reference figures are the C++'s own clock(), CPU time)")
     header = (f"{'planner':<8} {'selection':<9} {'N':>4} {'solved':>7} {'median_s':>9} "
-              f"{'max_s':>8} {'cpu_med':>8} {'mean SOC':>9} {'C++ ref':>8} {'ratio':>6}")
+              f"{'max_s':>8} {'cpu_med':>8} {'mean SOC':>9} {'C++ ref':>8} {'ratio':>6} "
+              f"{'cpu ratio':>9}")
     print(header)
     print("-" * len(header))
     keys = sorted({(r.planner, r.selection, r.agents) for r in rows})
@@ -361,9 +364,11 @@ def print_summary(rows: list[Row], map_name: str) -> None:
         cpp = reference.get(agents) if comparable else None
         cpp_text = "" if cpp is None else f"{cpp:.4f}"
         ratio = "" if cpp is None or len(solved) < len(group) else f"{median / cpp:.2f}"
+        cpu_ratio = ("" if cpp is None or len(solved) < len(group) or math.isnan(cpu_median)
+                     else f"{cpu_median / cpp:.2f}")
         print(f"{planner:<8} {selection:<9} {agents:>4} {len(solved):>3}/{len(group):<3} "
               f"{median:>9.4f} {max(times):>8.3f} {cpu_median:>8.3f} {soc:>9} {cpp_text:>8} "
-              f"{ratio:>6}")
+              f"{ratio:>6} {cpu_ratio:>9}")
     print_cpp_comparison(rows)
 
 
