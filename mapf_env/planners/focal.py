@@ -291,7 +291,8 @@ class FocalSpaceTimeAStar(SpaceTimeAStar):
             cannot be avoided within the bound, the collision-first order sweeps the whole
             collision-free part of the bounded space-time region first (measured on the
             warehouse map, 200 agents planned in turn: 681k expansions in all, the worst agent
-            69k, the median 192; with a budget of 4096, 206k and the worst 5k). But children
+            69k, the median 192; with a budget of 4096, 206k and the worst 5k; both measured
+            while later visits to the goal were still charged, see above). But children
             with more collisions cost EECBS more CT nodes than the sweeps cost it: on even-1 and
             even-5 at N = 200 and 300 no budget was faster in three of four runs and solved
             even-5 N = 300 (12 s), which a budget of 4096 did not in 60 s. The bound holds in
