@@ -15,8 +15,9 @@ cell over its time limit; the slot gets a fresh worker on its next start); optio
   prepare`), so a worker, and the replacement of a killed one, starts in milliseconds with
   numba's kernels loaded; elsewhere (or ``start_method="spawn"``) each worker is a fresh
   interpreter that imports the package and warms up itself, which costs about 2 s per worker
-  and dominated sweeps of short cells. Nothing in this process runs threads when it forks (no
-  numba ``parallel=True`` kernel exists in the package).
+  and dominated sweeps of short cells. The package has no numba ``parallel=True`` kernel (so no
+  thread pool to fork), and the first workers fork before the progress bar starts; a
+  replacement for a killed worker forks while the bar may be running.
 * :class:`RayExecutor`: one Ray actor (1 CPU) per slot on the cluster that ``ray.init(address)``
   joins (``"auto"``: the running cluster, e.g. after ``ray start --head``; an existing
   ``ray.init`` in this process is reused); a dead actor is a crash, a killed one is replaced.
@@ -30,7 +31,8 @@ import multiprocessing as mp
 import os
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from multiprocessing.connection import Connection, wait
 from typing import Any
 
@@ -120,20 +122,24 @@ class ProcessExecutor:
         """When the worker began the slot's cell (None: still starting up)."""
         return self._started.get(slot)
 
-    def prepare(self, config: SweepConfig, todo: Sequence[Cell]) -> None:
+    def prepare(self, config: SweepConfig, todo: Sequence[Cell],
+                notice: Callable[[], AbstractContextManager[Any]] | None = None) -> None:
         """Before the first cell, with ``fork``: warm up here what every worker would warm up
         (the env's kernels; each (map, built-in policy) of ``todo``, as :func:`prepare_cell`
-        does), then fork all workers, which inherit it. ``py:`` policies (user code) are not
-        built here: they warm up in their worker, where a crash costs only that cell."""
+        does), inside ``notice()`` (the CLI's "compiling kernels" heartbeat, whose thread has
+        ended before anything forks), then fork all workers, which inherit it. ``py:`` policies
+        (user code) are not built here: they warm up in their worker, where a crash costs only
+        that cell."""
         if self.start_method != "fork":
             return
-        warm_env()
-        seen: set[tuple] = set()
-        for cell in todo:
-            pair = cell.chain[0::2]
-            if pair not in seen and not cell.policy.startswith("py:"):
-                seen.add(pair)
-                prepare_cell(config, cell)
+        with (notice or contextlib.nullcontext)():
+            warm_env()
+            seen: set[tuple] = set()
+            for cell in todo:
+                pair = cell.chain[0::2]
+                if pair not in seen and not cell.policy.startswith("py:"):
+                    seen.add(pair)
+                    prepare_cell(config, cell)
         for slot in range(min(self.slots, len(todo))):
             self._spawn(slot)
 
