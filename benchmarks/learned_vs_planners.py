@@ -44,6 +44,7 @@ from mapf_env.errors import ScenarioError
 from mapf_env.evaluation import run_episode
 from mapf_env.evaluation.runner import selection_kwargs
 from mapf_env.maps import load_map
+from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance
 from mapf_env.policies import make_policy
 
 DETERMINISTIC = ("cbs", "pbs", "pp")
@@ -87,6 +88,9 @@ def warehouse_cells(args):
 
 
 def pogema_cells(args):
+    if args.pogema_layout == "experiment":
+        yield from _pogema_experiment_cells(args)
+        return
     with gzip.open(POGEMA / "mapf_instances.json.gz") as fh:
         data = json.load(fh)
     grid = load_map(str(POGEMA / "wfi_warehouse.map"))
@@ -97,6 +101,23 @@ def pogema_cells(args):
             starts = grid.cell_ids(np.array(d["starts"]))
             goals = grid.cell_ids(np.array(d["goals"]))
             inst = Instance(grid, starts, goals, name=f"pogema-{n}-{s}")
+            yield n, inst.name, (lambda n=n: mapf_env.parallel_env(
+                grid, None, num_agents=n, max_cycles=128)), inst
+
+
+def _pogema_experiment_cells(args):
+    """POGEMA 1.4.0's one-shot draws on POGEMA-benchmark's experiment marking (starts in the
+    192 station cells, goals beside the shelves, corridors neither: docs/lifelong.md), the
+    marking the published one-shot results were run on."""
+    text = (POGEMA / "wfi_warehouse.pogema.txt").read_text()
+    pmap = parse_pogema_map(experiment_layout(text), name="wfi_warehouse")
+    grid = pmap.grid
+    for n in args.agents:
+        for s in args.pogema_seeds:
+            starts, seqs = pogema_instance(pmap, n, s, lifelong=False)
+            inst = Instance(grid, grid.cell_ids(np.array(starts)),
+                            grid.cell_ids(np.array([q[0] for q in seqs])),
+                            name=f"pogema-exp-{n}-{s}")
             yield n, inst.name, (lambda n=n: mapf_env.parallel_env(
                 grid, None, num_agents=n, max_cycles=128)), inst
 
@@ -256,8 +277,9 @@ def chart(table: dict, path: Path, title: str) -> None:
 
 
 def _suffix(args) -> str:
-    return "" if getattr(args, "selection", "first-n") == "first-n" or args.suite != \
-        "warehouse" else f"-{args.selection}"
+    if args.suite == "pogema":
+        return "-experiment" if getattr(args, "pogema_layout", "shared") == "experiment" else ""
+    return "" if getattr(args, "selection", "first-n") == "first-n" else f"-{args.selection}"
 
 
 def _ints(text: str) -> list[int]:
@@ -278,6 +300,9 @@ def main(argv: list[str] | None = None) -> int:
                    help="warehouse: the first N rows (default) or the thesis's buckets")
     p.add_argument("--seeds", type=_ints, default=[0, 1, 2])
     p.add_argument("--pogema-seeds", type=_ints, default=list(range(128)))
+    p.add_argument("--pogema-layout", choices=("shared", "experiment"), default="shared",
+                   help="pogema: the shared instance file (default) or POGEMA 1.4.0's draws on "
+                        "the experiment marking the published results used")
     p.add_argument("--time-limit", type=float, default=30.0,
                    help="seconds per planner call (default 30)")
     p.add_argument("--skip-larger", action="store_true",
