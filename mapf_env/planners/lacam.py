@@ -48,12 +48,12 @@ from __future__ import annotations
 from collections import deque
 from collections.abc import Callable
 
-import numba as nb
 import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Deadline, PlannerStats, PlanResult
+from mapf_env.planners.lacam_tree import SearchTree, child_priorities, edge_cost, heuristic
 from mapf_env.planners.lns import LNSRefiner
 from mapf_env.planners.pibt import PIBTScratch, greedy_preferences, pibt_step
 from mapf_env.planners.scatter import Scatter
@@ -64,73 +64,6 @@ RANDOM_INSERT_INIT = 0.001  # known successor: push the start instead (lacam3 CL
 RANDOM_PICK = 0.01          # after a solution: expand a random open node (lacam3 default)
 LNS_SHARE = 4.0             # anytime: seconds of LNS per second of LaCAM* search
 POLISH_MAX_AGENTS = 500     # first-solution mode: LNS polish only up to this many agents
-
-
-@nb.njit(cache=True, nogil=True)
-def _edge_cost(a, b, goals):
-    """Sum of loss of the transition ``a -> b``: agents not on their goal in both."""
-    c = 0
-    for i in range(goals.shape[0]):
-        if a[i] != goals[i] or b[i] != goals[i]:
-            c += 1
-    return c
-
-
-@nb.njit(cache=True, nogil=True)
-def _heuristic(cfg, dist):
-    h = 0
-    for i in range(cfg.shape[0]):
-        h += dist[i, cfg[i]]
-    return h
-
-
-@nb.njit(cache=True, nogil=True)
-def _child_priorities(parent, cfg, dist, out):
-    """lacam3's dynamic priorities: +1 away from the goal, fractional part on it."""
-    for i in range(cfg.shape[0]):
-        if dist[i, cfg[i]] != 0:
-            out[i] = parent[i] + 1.0
-        else:
-            out[i] = parent[i] - np.floor(parent[i])
-
-
-class _Tree:
-    """Growable per-node storage: configurations, priorities, g/h, parents, neighbours and
-    constraint queues."""
-
-    def __init__(self, n: int) -> None:
-        self.n = n
-        self.configs = np.empty((64, n), dtype=np.int32)
-        self.prios = np.empty((64, n), dtype=np.float64)
-        self.parent: list[int] = []
-        self.g: list[int] = []
-        self.h: list[int] = []
-        self.neighbors: list[set[int]] = []
-        self.ll: list[deque] = []
-        self.order: list[np.ndarray | None] = []
-
-    def __len__(self) -> int:
-        return len(self.g)
-
-    def add(self, cfg: np.ndarray, prios: np.ndarray, parent: int, g: int, h: int) -> int:
-        k = len(self.g)
-        if k >= self.configs.shape[0]:
-            self.configs = np.concatenate([self.configs, np.empty_like(self.configs)])
-            self.prios = np.concatenate([self.prios, np.empty_like(self.prios)])
-        self.configs[k] = cfg
-        self.prios[k] = prios
-        self.parent.append(parent)
-        self.g.append(g)
-        self.h.append(h)
-        self.neighbors.append(set() if parent < 0 else {parent})
-        if parent >= 0:
-            self.neighbors[parent].add(k)
-        self.ll.append(deque([((), ())]))
-        self.order.append(None)
-        return k
-
-    def f(self, k: int) -> int:
-        return self.g[k] + self.h[k]
 
 
 class LaCAM:
@@ -256,7 +189,7 @@ class _Search:
         self.goals = instance.goals
         self.dist = instance.goal_distances().table  # compact rows (uint16 on these maps)
         self.neighbors = instance.grid.neighbors
-        self.tree = _Tree(self.n)
+        self.tree = SearchTree(self.n)
         self.explored: dict[bytes, int] = {}
         self.open: list[int] = []  # the end of the list is the front of lacam3's deque
         self.goal = -1
@@ -296,7 +229,7 @@ class _Search:
         tree, stats, rng = self.tree, self.stats, self.rng
         starts = self.instance.starts
         prios = self.dist[np.arange(self.n), starts] / float(max(1, self.neighbors.shape[0]))
-        root = tree.add(starts, prios, -1, 0, _heuristic(starts, self.dist))
+        root = tree.add(starts, prios, -1, 0, heuristic(starts, self.dist))
         self.explored[starts.tobytes()] = root
         self.open.append(root)
         goals_key = self.goals.tobytes()
@@ -414,9 +347,9 @@ class _Search:
 
     def _create(self, cfg: np.ndarray, parent: int) -> int:
         tree = self.tree
-        _child_priorities(tree.prios[parent], cfg, self.dist, self.child_prios)
-        g = tree.g[parent] + _edge_cost(tree.configs[parent], cfg, self.goals)
-        k = tree.add(cfg, self.child_prios, parent, g, _heuristic(cfg, self.dist))
+        child_priorities(tree.prios[parent], cfg, self.dist, self.child_prios)
+        g = tree.g[parent] + edge_cost(tree.configs[parent], cfg, self.goals)
+        k = tree.add(cfg, self.child_prios, parent, g, heuristic(cfg, self.dist))
         self.explored[cfg.tobytes()] = k
         return k
 
@@ -474,7 +407,7 @@ class _Search:
                 continue
             if self.planner.pibt_num == 1:
                 return out
-            f = _edge_cost(cfg, out, self.goals) + _heuristic(out, self.dist)
+            f = edge_cost(cfg, out, self.goals) + heuristic(out, self.dist)
             if best is None or f < best_f:
                 best, best_f = out, f
         return best
@@ -487,7 +420,7 @@ class _Search:
         while queue:
             a = queue.popleft()
             for b in tree.neighbors[a]:
-                g = tree.g[a] + _edge_cost(tree.configs[a], tree.configs[b], self.goals)
+                g = tree.g[a] + edge_cost(tree.configs[a], tree.configs[b], self.goals)
                 if g < tree.g[b]:
                     tree.g[b] = g
                     tree.parent[b] = a
