@@ -9,7 +9,7 @@
   rerun a whole PIBT plan every step); ``"pibt:lanes=2"`` ->
   :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way corridor costs);
 * ``"learned"`` -> the bundled learned model run through the collision shield
-  (:func:`mapf_env.policies.learned.make_learned`; options ``shield=none``, ``swap``,
+  (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"``
   plans with LaCAM whose PIBT calls rank moves by the model (:mod:`mapf_env.policies.learned_lacam`);
 * ``"rhcr"`` (``"rhcr:window=10:period=5"``, ``"rhcr:repair=false"``) ->
@@ -95,7 +95,7 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
                           name=str(spec) if options else None,
                           fill_budget=None if budget is None else int(budget))
     if name == "learned":
-        from mapf_env.policies.learned import make_learned
+        from mapf_env.policies.learned_spec import make_learned
 
         return make_learned(options, seed=seed, time_limit=time_limit)
     if name == "rhcr" and replan == "every_step":

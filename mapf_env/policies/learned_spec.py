@@ -1,0 +1,68 @@
+"""The ``learned`` policy spec: ``make_policy("learned[:option=value...]")`` (module of the spec
+alone, so that :mod:`~mapf_env.policies.learned` (the model) stays below both ways of running it,
+the shield and :mod:`~mapf_env.policies.learned_lacam`)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+from mapf_env.errors import MapfEnvError
+from mapf_env.policies.learned import MLPScorer, bundled_model_path, card_path, load_learned
+from mapf_env.policies.learned_lacam import make_learned_lacam
+from mapf_env.policies.shield import ShieldedPolicy
+
+__all__ = ["LEARNED_OPTIONS", "make_learned"]
+
+
+#: Options of the ``learned`` spec (``make_policy("learned:shield=none:temperature=0.5")``).
+LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
+                   "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
+                   "revisit")
+
+
+def make_learned(options: dict[str, Any], seed: int | None = None,
+                 time_limit: float = 60.0) -> Any:
+    """The ``learned`` policy of :func:`mapf_env.policies.make_policy`.
+
+    Options: ``shield`` (``pibt``, the default; ``none``; or ``lacam``: the model ranks the
+    moves inside LaCAM's configuration generator, which plans the episode and is followed,
+    :mod:`mapf_env.policies.learned_lacam`, with LaCAM's ``scatter``, ``polish`` and
+    ``time_limit`` as further options), ``swap`` (the swap operation, default true),
+    ``heuristic_weight`` and ``fallback_after`` (the shield's distance term and stall
+    fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
+    default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding).
+    """
+    unknown = sorted(set(options) - set(LEARNED_OPTIONS))
+    if unknown:
+        raise MapfEnvError(f"expected options of policy 'learned' among {list(LEARNED_OPTIONS)}, "
+                           f"found {unknown}")
+    shield = str(options.get("shield", "pibt")).lower()
+    if shield not in ("pibt", "none", "false", "lacam"):
+        raise MapfEnvError(f"expected learned:shield=pibt, none or lacam, found {shield!r}")
+    lacam_only = sorted({"scatter", "polish", "time_limit", "revisit"} & set(options))
+    if lacam_only and shield != "lacam":
+        raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
+    path = Path(options.get("model") or bundled_model_path())
+    card: dict[str, Any] = {}
+    if card_path(path).is_file():
+        card = json.loads(card_path(path).read_text())
+    if shield == "lacam":
+        return make_learned_lacam(MLPScorer.load(path), options, card, seed=seed,
+                                  time_limit=time_limit)
+    unshielded = shield in ("none", "false")
+    name = "learned:shield=none" if unshielded else "learned"
+    policy = load_learned(path, temperature=float(options.get("temperature", 1.0)),
+                          deterministic=bool(options.get("deterministic", False)), seed=seed,
+                          name=name)
+    if unshielded:
+        return policy
+    shipped = card.get("shield", {})
+    weight = options.get("heuristic_weight", shipped.get("heuristic_weight", 0.0))
+    fallback = options.get("fallback_after", shipped.get("fallback_after", 0))
+    team = options.get("team_fallback_after", shipped.get("team_fallback_after", 0))
+    swap = bool(options.get("swap", True))
+    return ShieldedPolicy(policy, swap=swap, heuristic_weight=float(weight),
+                          fallback_after=int(fallback), team_fallback_after=int(team),
+                          name=name if swap else "learned:swap=false")
