@@ -28,29 +28,34 @@ from mapf_env.types import UNREACHABLE
 
 
 @nb.njit(cache=True, nogil=True)
-def bfs_fill(neighbors: np.ndarray, source: int, out: np.ndarray) -> None:
-    """Write BFS distances from ``source`` into ``out`` (int32, one entry per cell)."""
-    num_cells = neighbors.shape[0]
-    for i in range(num_cells):
-        out[i] = UNREACHABLE
+def _bfs_row(neighbors: np.ndarray, source, row: np.ndarray, unreachable, queue: np.ndarray) -> None:
+    """The one BFS: ``row`` gets the distances from ``source``, ``unreachable`` elsewhere
+    (``queue``: (cells,) int32 scratch)."""
+    for i in range(neighbors.shape[0]):
+        row[i] = unreachable
     if neighbors[source, 0] < 0:
         return
-    queue = np.empty(num_cells, dtype=np.int32)
     head = 0
-    tail = 0
-    out[source] = 0
-    queue[tail] = source
-    tail += 1
+    tail = 1
+    row[source] = 0
+    queue[0] = source
     while head < tail:
         cell = queue[head]
         head += 1
-        next_dist = out[cell] + 1
+        next_dist = row[cell] + 1
         for action in range(1, neighbors.shape[1]):
             nxt = neighbors[cell, action]
-            if nxt >= 0 and out[nxt] == UNREACHABLE:
-                out[nxt] = next_dist
+            if nxt >= 0 and row[nxt] == unreachable:
+                row[nxt] = next_dist
                 queue[tail] = nxt
                 tail += 1
+
+
+@nb.njit(cache=True, nogil=True)
+def bfs_fill(neighbors: np.ndarray, source: int, out: np.ndarray) -> None:
+    """Write BFS distances from ``source`` into ``out`` (int32, one entry per cell)."""
+    queue = np.empty(neighbors.shape[0], dtype=np.int32)
+    _bfs_row(neighbors, source, out, UNREACHABLE, queue)
 
 
 @nb.njit(cache=True, nogil=True)
@@ -65,28 +70,8 @@ def bfs_fill_rows(neighbors: np.ndarray, sources: np.ndarray, rows: np.ndarray,
                   out: np.ndarray, unreachable: int, queue: np.ndarray) -> None:
     """Row ``rows[k]`` of ``out`` gets the BFS distances from ``sources[k]`` (any integer dtype;
     ``unreachable`` for blocked and unreachable cells; ``queue`` is (cells,) int32 scratch)."""
-    num_cells = neighbors.shape[0]
     for k in range(sources.shape[0]):
-        row = out[rows[k]]
-        for i in range(num_cells):
-            row[i] = unreachable
-        source = sources[k]
-        if neighbors[source, 0] < 0:
-            continue
-        head = 0
-        tail = 1
-        row[source] = 0
-        queue[0] = source
-        while head < tail:
-            cell = queue[head]
-            head += 1
-            next_dist = row[cell] + 1
-            for action in range(1, neighbors.shape[1]):
-                nxt = neighbors[cell, action]
-                if nxt >= 0 and row[nxt] == unreachable:
-                    row[nxt] = next_dist
-                    queue[tail] = nxt
-                    tail += 1
+        _bfs_row(neighbors, sources[k], out[rows[k]], unreachable, queue)
 
 
 def compact_distance_dtype(num_cells: int) -> np.dtype:
