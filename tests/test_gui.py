@@ -1,3 +1,5 @@
+# Over 500 lines: 28 tests of one window, each a GUI action through the methods its buttons
+# call; they share the module-scoped Qt application and the fixtures below.
 """The simulation GUI, driven through the methods its buttons call (QT_QPA_PLATFORM=offscreen)."""
 
 from __future__ import annotations

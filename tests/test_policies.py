@@ -1,3 +1,5 @@
+# Over 500 lines: the 36 tests share the scripted planner and tiny env of the rule tests;
+# splitting them would split one contract (ExpertPolicy's replan and failure rules) in two.
 """Policies: ExpertPolicy's replanning and failure rules, RandomPolicy, CallablePolicy.
 
 The rule tests use a scripted planner and a tiny env (tests/evaluation_fakes.py) so that every
