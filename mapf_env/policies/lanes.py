@@ -36,13 +36,8 @@ from mapf_env.core.grid import GridMap
 from mapf_env.core.heap import heap_pop, heap_push
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.pibt import (
-    PIBTScratch,
     init_priorities,
-    moves_to_actions,
-    pibt_step,
-    update_priorities,
 )
-from mapf_env.policies.base import instance_agents
 from mapf_env.policies.pibt import PIBTPolicy
 from mapf_env.types import UNREACHABLE
 
@@ -143,43 +138,25 @@ class LanePIBTPolicy(PIBTPolicy):
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
-        """One action per agent in ``observations`` (agents no longer on the map wait)."""
-        instance = env.unwrapped.instance()
-        if self._grid is None or instance.grid is not self._grid:
-            self._setup(env, instance)
-        agents = instance_agents(env, instance)
-        rows = np.fromiter((self._index[a] for a in agents), dtype=np.int64, count=len(agents))
-        cells = np.asarray(instance.starts, dtype=np.int64)
-        goals = np.asarray(instance.goals, dtype=np.int64)
-        changed = np.flatnonzero(self._row_goal[rows] != goals)
+    def _rank(self, rows: np.ndarray, cells: np.ndarray,
+              goals: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
+        slots = rows.astype(np.int64)
+        cells = np.asarray(cells, dtype=np.int64)
+        goals = np.asarray(goals, dtype=np.int64)
+        changed = np.flatnonzero(self._row_goal[slots] != goals)
         if changed.size:
-            _fill(self._grid, self._cost, goals[changed], rows[changed], self._rows)
-            self._row_goal[rows[changed]] = goals[changed]
-            fresh = changed[self._fresh[rows[changed]]]
+            _fill(self._grid, self._cost, goals[changed], slots[changed], self._rows)
+            self._row_goal[slots[changed]] = goals[changed]
+            fresh = changed[self._fresh[slots[changed]]]
             if fresh.size:   # PIBT's initial tie-breaker, from the lane cost-to-go
-                slots = rows[fresh]
-                self._priorities[slots] = init_priorities(self._rows[slots, cells[fresh]],
-                                                          self._grid.num_cells)
-                self._fresh[slots] = False
-        priorities = self._priorities[rows]
-        update_priorities(priorities, cells == goals)
-        self._priorities[rows] = priorities
-        neighbors = self._grid.neighbors
-        nxt = neighbors[cells]                                   # (N, 5), -1 = wall
-        togo = self._rows[rows[:, None], np.maximum(nxt, 0)].astype(np.float64)
+                own = slots[fresh]
+                self._priorities[own] = init_priorities(self._rows[own, cells[fresh]],
+                                                        self._grid.num_cells)
+                self._fresh[own] = False
+        nxt = self._grid.neighbors[cells]                        # (N, 5), -1 = wall
+        togo = self._rows[slots[:, None], np.maximum(nxt, 0)].astype(np.float64)
         step = self._cost[cells].astype(np.float64)
         step[:, 0] = 1.0                                         # waiting costs one step
-        prefs = -(togo + step + self._rng.random((len(agents), 5)))
+        prefs = -(togo + step + self._rng.random((len(slots), 5)))
         prefs[(nxt < 0) | (togo >= UNREACHABLE)] = -np.inf
-        if self._scratch is None or not self._scratch.fits(neighbors.shape[0], len(agents)):
-            self._scratch = PIBTScratch(neighbors.shape[0], len(agents))
-        cells32 = cells.astype(np.int32)
-        out, _ = pibt_step(neighbors, cells32, prefs, priorities, swap=self.swap,
-                           goal_dist=self._rows, dist_row=rows.astype(np.int32),
-                           scratch=self._scratch)
-        values = moves_to_actions(neighbors, cells32, out).tolist()
-        if list(observations) == agents:
-            return dict(zip(agents, values, strict=True))
-        row = {agent: i for i, agent in enumerate(agents)}
-        return {agent: values[row[agent]] if agent in row else 0 for agent in observations}
+        return prefs, self._rows, rows

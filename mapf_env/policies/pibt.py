@@ -117,6 +117,17 @@ class PIBTPolicy:
             self._fresh[slots] = False
         return use
 
+    def _rank(self, rows: np.ndarray, cells: np.ndarray,
+              goals: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
+        """``(prefs, goal_dist, dist_rows)`` of this step: each agent's move preferences
+        (``(N, 5)``, higher first) and the distance table PIBT's swap reads, with each agent's
+        row in it (subclasses rank by another cost-to-go)."""
+        dist_rows = self._refresh(rows, goals, cells)
+        assert self._dist is not None
+        prefs = greedy_preferences(self._grid.neighbors, cells, self._dist, dist_rows,
+                                   rng=self._rng)
+        return prefs, self._dist, dist_rows
+
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         """One action per agent in ``observations`` (agents no longer on the map wait)."""
         instance = env.unwrapped.instance()
@@ -125,17 +136,15 @@ class PIBTPolicy:
         agents = instance_agents(env, instance)
         rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
         cells = instance.starts
-        dist_rows = self._refresh(rows, instance.goals, cells)
+        prefs, goal_dist, dist_rows = self._rank(rows, cells, instance.goals)
         priorities = self._priorities[rows]
         update_priorities(priorities, cells == instance.goals)
         self._priorities[rows] = priorities
         neighbors = instance.grid.neighbors
-        assert self._dist is not None
-        prefs = greedy_preferences(neighbors, cells, self._dist, dist_rows, rng=self._rng)
         if self._scratch is None or not self._scratch.fits(neighbors.shape[0], len(agents)):
             self._scratch = PIBTScratch(neighbors.shape[0], len(agents))
         nxt, _ = pibt_step(neighbors, cells, prefs, priorities, swap=self.swap,
-                           goal_dist=self._dist, dist_row=dist_rows, scratch=self._scratch)
+                           goal_dist=goal_dist, dist_row=dist_rows, scratch=self._scratch)
         values = moves_to_actions(neighbors, cells, nxt).tolist()
         if list(observations) == agents:
             return dict(zip(agents, values, strict=True))
