@@ -27,15 +27,19 @@ Actions are drawn uniformly from ``0..4`` before timing (a policy's cost is not 
 round runs every contestant for ``--turns`` turns (after a warm-up that also compiles or loads
 the numba kernels), in rotating order; the table shows the median of ``--rounds`` rounds and
 the ratio of medians. One process, one core; the machine may be shared, which is why the
-contestants alternate within each round.
+contestants alternate within each round. ``--clock cpu`` times with the process's CPU time
+instead of the wall clock (less disturbed by other processes on a busy machine; the same on a
+quiet one); the header prints the load average before and after.
 
     python benchmarks/aec_throughput.py                  # N = 10, 100, 400
     python benchmarks/aec_throughput.py --agents 100 --rounds 5
+    python benchmarks/aec_throughput.py --clock cpu
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import time
 
@@ -63,11 +67,14 @@ def contestants(num_agents: int) -> dict:
     }
 
 
+CLOCK = time.perf_counter   # --clock cpu: time.process_time
+
+
 def run_turns(env, actions: list[int], seed: int) -> float:
     """Seconds for ``len(actions)`` turns of the plain loop (resets when an episode ends)."""
     total = len(actions)
     k = 0
-    start = time.perf_counter()
+    start = CLOCK()
     while k < total:
         env.reset(seed=seed)
         for _agent in env.agent_iter():
@@ -76,21 +83,21 @@ def run_turns(env, actions: list[int], seed: int) -> float:
             k += 1
             if k == total:
                 break
-    return time.perf_counter() - start
+    return CLOCK() - start
 
 
 def run_cycles(env, actions: list[int], seed: int) -> float:
     """Seconds for ``len(actions)`` agent-steps of the parallel env, a cycle per ``step``."""
     total = len(actions)
     k = 0
-    start = time.perf_counter()
+    start = CLOCK()
     while k < total:
         env.reset(seed=seed)
         while env.agents and k < total:
             live = env.agents
             env.step(dict(zip(live, actions[k:k + len(live)], strict=False)))
             k += len(live)
-    return time.perf_counter() - start
+    return CLOCK() - start
 
 
 def measure(num_agents: int, turns: int, rounds: int) -> dict[str, list[float]]:
@@ -118,9 +125,14 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--agents", default="10,100,400", help="comma-separated agent counts")
     ap.add_argument("--turns", type=int, default=60_000, help="turns per contestant per round")
     ap.add_argument("--rounds", type=int, default=5)
+    ap.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                    help="wall clock (default) or this process's CPU time")
     args = ap.parse_args(argv)
-    print(f"turns/s, median of {args.rounds} rounds of {args.turns} turns "
-          f"(warehouse-10-20-10-2-1, generated even scenario, max_cycles 256)")
+    global CLOCK
+    CLOCK = time.process_time if args.clock == "cpu" else time.perf_counter
+    print(f"turns/s ({args.clock} clock), median of {args.rounds} rounds of {args.turns} turns "
+          f"(warehouse-10-20-10-2-1, generated even scenario, max_cycles 256); load average "
+          f"{os.getloadavg()[0]:.1f}")
     print("| N | native | parallel_to_aec | pz+wrappers | parallel step | "
           "native / parallel_to_aec | ceiling | native / pz+wrappers |")
     print("|---|---|---|---|---|---|---|---|")
@@ -132,6 +144,7 @@ def main(argv: list[str] | None = None) -> None:
               f"{med['native'] / med['parallel_to_aec']:.1f}x | "
               f"{med['parallel step'] / med['parallel_to_aec']:.1f}x | "
               f"{med['native'] / med['pz+wrappers']:.1f}x |", flush=True)
+    print(f"load average {os.getloadavg()[0]:.1f} at the end")
 
 
 if __name__ == "__main__":

@@ -33,6 +33,7 @@ directly and as ``env.parallel``.
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from typing import Any
 
@@ -45,6 +46,8 @@ from mapf_env.errors import InvalidActionError
 from mapf_env.types import NUM_ACTIONS
 
 #: Attributes that exist only after ``reset`` (reading them before raises AttributeError).
+assert NUM_ACTIONS == 5  # the bounds test of MAPFAECEnv.step spells it out
+
 _AFTER_RESET = frozenset({"rewards", "terminations", "truncations", "infos", "agent_selection",
                           "agents", "_cumulative_rewards"})
 
@@ -114,6 +117,8 @@ class MAPFAECEnv(AECEnv):
         self._has_reset = self._has_updated = True
         self._observations, self.infos = self.parallel.reset(seed=seed, options=options)
         self.agents = self.parallel.agents[:]
+        self._rows: np.ndarray | None = None
+        self._acts: list[Any] = []
         self._start_cycle(self.agents)
         self.terminations = dict.fromkeys(self.agents, False)
         self.truncations = dict.fromkeys(self.agents, False)
@@ -121,15 +126,24 @@ class MAPFAECEnv(AECEnv):
         self._cumulative_rewards = dict.fromkeys(self.agents, 0)
         self._skip_agent_selection = None
         self._dead = 0
+        self._zero_rewards: dict[str, int] = {}
 
     def _start_cycle(self, order: list[str]) -> None:
         core = self.parallel
         self._order = order
-        # where the cycle's actions go in the core's buffer (None: every agent, in order)
-        self._rows = (None if len(order) == len(core.possible_agents) else
-                      np.fromiter(map(core._index.__getitem__, order), dtype=np.int64, count=len(order)))
-        self._acts = [0] * len(order)
-        self._last = len(order) - 1
+        n = len(order)
+        if n == len(core.possible_agents):   # every agent, in order: the usual cycle
+            if self._rows is not None or len(self._acts) != n:
+                self._rows = None
+                self._acts = [0] * n   # every turn overwrites its entry: reused
+                # struct packs a list of ints into the int64 buffer faster than numpy
+                # converts it (about 2x at 400 agents)
+                self._pack = struct.Struct(f"={n}q").pack_into
+        else:   # where the cycle's actions go in the core's buffer
+            self._rows = np.fromiter(map(core._index.__getitem__, order), dtype=np.int64,
+                                     count=n)
+            self._acts = [0] * n
+        self._last = n - 1
         self._turn = 0
         self._slow = True
         self.agent_selection = order[0]
@@ -149,7 +163,7 @@ class MAPFAECEnv(AECEnv):
             self._step_slow(action)
             return
         self._has_updated = True
-        if action.__class__ is not int or not 0 <= action < NUM_ACTIONS:
+        if action.__class__ is not int or not 0 <= action < 5:   # 5: NUM_ACTIONS
             action = self._check_action(self.agent_selection, action)
         turn = self._turn
         self._acts[turn] = action
@@ -182,7 +196,11 @@ class MAPFAECEnv(AECEnv):
         if self._last == 0:
             self._end_cycle()
             return
-        self.rewards = dict.fromkeys(self.rewards, 0)
+        rewards = self.rewards
+        zero = self._zero_rewards
+        if len(zero) != len(rewards) or zero.keys() != rewards.keys():
+            zero = self._zero_rewards = dict.fromkeys(rewards, 0)
+        self.rewards = zero.copy()   # a copy is several times cheaper than fromkeys
         self._slow = False
         self._turn = 1
         self.agent_selection = self._order[1]
@@ -197,7 +215,7 @@ class MAPFAECEnv(AECEnv):
         core = self.parallel
         buf = core._actions[0]
         if self._rows is None:
-            buf[:] = self._acts
+            self._pack(buf, 0, *self._acts)
         else:   # agents removed earlier wait (they are inactive)
             buf[:] = 0
             buf[self._rows] = self._acts
@@ -224,7 +242,8 @@ class MAPFAECEnv(AECEnv):
         order-enforcing wrapper's, it insists on a ``step`` between two turns."""
         if not self._has_reset:
             EnvLogger.error_agent_iter_before_reset()
-        return _turns(self, max_iter)   # a generator: resuming it is cheaper than __next__
+        # a generator: resuming it is cheaper than __next__
+        return _turns(self) if max_iter == 2**63 else _turns_upto(self, max_iter)
 
     # -- the rest of the API --------------------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -244,13 +263,24 @@ class MAPFAECEnv(AECEnv):
         return str(self.metadata.get("name", type(self).__name__))
 
     def __getstate__(self) -> dict[str, Any]:
-        return self.__dict__.copy()
+        state = self.__dict__.copy()
+        state.pop("_pack", None)   # a struct method: rebuilt on load
+        return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        if "_acts" in state:
+            self._pack = struct.Struct(f"={len(self._acts)}q").pack_into
 
 
-def _turns(env: MAPFAECEnv, max_iter: int) -> Iterator[str]:
+def _turns(env: MAPFAECEnv) -> Iterator[str]:
+    while env.agents:
+        assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"
+        env._has_updated = False
+        yield env.agent_selection
+
+
+def _turns_upto(env: MAPFAECEnv, max_iter: int) -> Iterator[str]:
     while env.agents and max_iter > 0:
         max_iter -= 1
         assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"

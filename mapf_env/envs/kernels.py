@@ -72,6 +72,23 @@ R_OFF_GOAL, R_ON_GOAL, R_ARRIVAL, R_COLLISION, R_INVALID = 0, 1, 2, 3, 4
 
 
 
+def compiled_entry(kernel, args: tuple):
+    """The compiled entry point of ``kernel`` for the types of ``args``, else ``kernel``.
+
+    A numba dispatcher resolves the type of every argument on every call (about 15 ns per
+    array) before it reaches the compiled code; calling the entry point of the matching
+    overload skips that. Only for call sites whose arguments keep their types for good (the
+    same arrays, or arrays created the same way): the entry point converts its arguments by
+    the overload's signature without checking them. Falls back to ``kernel`` (the dispatcher)
+    when no overload matches exactly or numba's JIT is off.
+    """
+    try:
+        sig = tuple(kernel.typeof_pyval(a) for a in args)
+        return kernel.overloads[sig].entry_point
+    except (AttributeError, KeyError, TypeError, ValueError):
+        return kernel
+
+
 @nb.njit(cache=True, nogil=True)
 def first_bad_action(actions: np.ndarray, active: np.ndarray, env_mask: np.ndarray) -> int:
     """Flat row ``e * N + i`` of the first active agent whose action is outside 0..4, else -1."""
@@ -308,6 +325,64 @@ def step_observe_kernel(neighbors, actions, positions, goals, active, at_goal, o
                    True, obs_out)
     action_mask_kernel(neighbors, positions, active, mask_out)
     return -1
+
+
+#: Rows of the world's blocks (:class:`~mapf_env.envs.world.MAPFWorld` names a view for each),
+#: in the order :func:`single_step_kernel` unpacks them.
+AGENT_I32 = ("positions", "goals", "targets", "agent_mark", "window_at", "task_cursor",
+             "table_goal", "_stack_row")
+AGENT_BOOL = ("active", "at_goal", "invalid", "collided", "reached", "terminated", "truncated",
+              "live_rows")
+AGENT_I8 = ("headings", "flags")
+CELL_I32 = ("occupancy", "claims")
+ENV_I32 = ("step_count", "num_on_goal")
+ENV_BOOL = ("env_done", "all_envs")
+
+
+@nb.njit(cache=True, nogil=True)
+def single_step_kernel(obs_out, max_cycles, neighbors, actions, agent_i32, agent_bool, agent_i8,
+                       cell_i32, env_i32, env_bool, rewards, returns, weights, remove_on_goal,
+                       pad_maps, tables, geom, wp, windows, window, cell_pattern, info_keys):
+    """The PettingZoo env's step in one call: :func:`step_kernel` (one env, one goal per agent),
+    then :func:`observe_kernel` into ``obs_out`` (``(N, 4, S, S)`` float32) for the agents live
+    at the start of the step (``live_rows`` becomes ``active | reached``, the other rows are
+    zeroed), then :func:`info_keys_kernel` (after a step) into ``info_keys``.
+
+    The world's arrays come as the blocks they are views of (rows named by ``AGENT_I32`` ...
+    ``ENV_BOOL``; ``pad_maps`` = blocked_pad, then agent_grid; ``tables`` = the row-major and
+    the transposed distance tables): numba unboxes each array argument of each call (about
+    50 ns), and one call with 22 arguments replaces three with 52, plus the Python around them.
+    Returns what :func:`step_kernel` returns when an action is bad (its row; nothing changed),
+    else ``-1 - status``, ``status`` bit 1: a row terminated, 2: a row truncated, 4: the
+    episode ended, 8: an agent was removed.
+    """
+    positions, goals, targets = agent_i32[0], agent_i32[1], agent_i32[2]
+    agent_mark, window_at, cursor, stack = agent_i32[3], agent_i32[4], agent_i32[5], agent_i32[7, 0]
+    active, at_goal, invalid, collided = agent_bool[0], agent_bool[1], agent_bool[2], agent_bool[3]
+    reached, terminated, truncated, rows = agent_bool[4], agent_bool[5], agent_bool[6], agent_bool[7]
+    env_done, env_mask = env_bool[0], env_bool[1]
+    bad = step_kernel(neighbors, actions, positions, goals, active, at_goal, cell_i32[0],
+                      cell_i32[1], targets, agent_i8[1], stack, invalid, collided, agent_i8[0],
+                      rewards, reached, terminated, truncated, env_i32[0], env_i32[1], returns,
+                      weights, remove_on_goal, max_cycles, env_mask, env_done, None)
+    if bad >= 0:
+        return bad
+    status = 4 if env_done[0] else 0
+    for i in range(positions.shape[1]):
+        rows[0, i] = active[0, i] or reached[0, i]
+        if terminated[0, i]:
+            status |= 1
+        if truncated[0, i]:
+            status |= 2
+        if reached[0, i]:
+            status |= 8
+    n, c, h, w = obs_out.shape
+    observe_kernel(pad_maps[0], pad_maps[1:], agent_mark, tables[0], tables[1], geom, wp,
+                   positions, goals, active, rows, windows, window_at, window, env_mask, True,
+                   obs_out.reshape((n, c * h * w)))
+    info_keys_kernel(cell_pattern, positions, at_goal, collided, invalid, cursor, True,
+                     info_keys)
+    return -1 - status
 
 
 @nb.njit(cache=True, nogil=True)

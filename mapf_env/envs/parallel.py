@@ -302,6 +302,19 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._window: HumanWindow | None = None   # render_mode="human", opened on first render
         self._started = False
         self.build_observations = observations
+        # the one-call step (_advance_fast): window observations, one goal per agent
+        self._fast = self._dense is None and self._simple_tasks and not self._world.has_tasks
+        self._bind_world()
+
+    def _bind_world(self) -> None:
+        """Views of the world's per-agent outputs read every step, and the step kernel's
+        arguments, built on the first step (again after unpickling)."""
+        w = self._world
+        self._row_rewards = w.rewards[0]
+        self._row_terminated = w.terminated[0]
+        self._row_truncated = w.truncated[0]
+        self._fast_args: tuple | None = None
+        self._fast_fn: Any = None
 
     # -- spaces ---------------------------------------------------------------------------------
     def _check_agent(self, agent: AgentID) -> None:
@@ -494,6 +507,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
     def _advance(self) -> tuple[dict, dict, dict, dict, dict]:
         """:meth:`step` once ``self._actions`` holds the actions (the native AEC env fills it
         itself, skipping the dict)."""
+        if self._fast and self._build_observations:
+            return self._advance_fast()
         world = self._world
         live_before = self.agents
         remove = self.config.remove_on_goal
@@ -520,6 +535,60 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         if world.env_done[0]:
             self.agents = []
         elif remove and world.reached[0].any():
+            self.agents = [self.possible_agents[i] for i in np.flatnonzero(world.active[0])]
+        if self.render_mode == "human":
+            self.render()
+        return observations, rewards, terminations, truncations, infos
+
+    def _advance_fast(self) -> tuple[dict, dict, dict, dict, dict]:
+        """:meth:`_advance` for window observations and one goal per agent: the step, the
+        observations and the info keys in one kernel call (:func:`kernels.single_step_kernel`),
+        through its compiled entry point, with arguments built once per episode. Returns the
+        same as the general path."""
+        world = self._world
+        args = self._fast_args
+        if args is None or world.single_step_stale(args):
+            args = self._fast_args = world.single_step_args(
+                self._actions, self._info.cell_pattern, self._info_keys)
+            self._fast_fn = kernels.single_step_kernel   # the dispatcher, for one call
+        out = np.empty(self._obs_shape, dtype=np.float32)
+        fn = self._fast_fn
+        code = fn(out, self._max_cycles, *args)
+        if fn is kernels.single_step_kernel:
+            self._fast_fn = kernels.compiled_entry(fn, (out, self._max_cycles, *args))
+        if code >= 0:
+            world._bad_action(self._actions, code)
+        status = -1 - code
+        names = self.agents   # live at the start of the step
+        observations: dict[AgentID, Any]
+        if len(names) == len(self.possible_agents):
+            idx = None
+            observations = dict(zip(names, out, strict=True))
+            rewards = self._zero_rewards.copy()
+            rewards.update(zip(names, self._row_rewards.tolist(), strict=True))
+        else:
+            idx = np.flatnonzero(world.live_rows[0]).tolist()
+            observations = dict(zip(names, [out[i] for i in idx], strict=True))
+            rewards = dict(zip(names, self._values(self._row_rewards.tolist(), idx),
+                               strict=True))
+        if self.config.action_mask_in_obs:
+            masks = self._current_masks(idx)
+            observations = {a: {"observation": o, "action_mask": m}
+                            for (a, o), m in zip(observations.items(), masks, strict=True)}
+        if status & 3 == 0 and idx is None:
+            terminations = self._all_false.copy()
+            truncations = self._all_false.copy()
+        else:
+            terminations = self._flags(names, self._row_terminated, idx)
+            truncations = self._flags(names, self._row_truncated, idx)
+        keys = self._info_keys.tolist()
+        if idx is not None:
+            keys = [keys[i] for i in idx]
+        infos = dict(zip(names, map(dict.copy, map(self._info.templates.__getitem__, keys)),
+                         strict=True))
+        if status & 4:
+            self.agents = []
+        elif status & 8:
             self.agents = [self.possible_agents[i] for i in np.flatnonzero(world.active[0])]
         if self.render_mode == "human":
             self.render()
@@ -670,12 +739,18 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         state = self.__dict__.copy()
         state["_window"] = None  # a display connection cannot travel; it reopens on render()
         del state["_info"]  # templates holding shared read-only masks, rebuilt on load
+        for name in ("_row_rewards", "_row_terminated", "_row_truncated", "_fast_args",
+                     "_fast_fn"):   # views of the world's arrays and a compiled entry point
+            state.pop(name, None)
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
         self._info = _InfoTables(obs_mod.static_action_masks(self.config.grid),
                                  state.get("_info_action_mask", True))
+        if "_fast" not in state:   # pickled before the one-call step existed
+            self._fast = False
+        self._bind_world()
 
 
 MAPFParallelEnv.__doc__ = (MAPFParallelEnv.__doc__ or "") + "\n\n" + (__doc__ or "")

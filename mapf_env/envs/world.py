@@ -16,6 +16,16 @@ from mapf_env.envs.config import EnvConfig
 from mapf_env.errors import InvalidActionError
 from mapf_env.types import NUM_ACTIONS, UNREACHABLE
 
+# The blocks and the names of their rows (views, see MAPFWorld.__init__); the one-call step
+# kernel unpacks them in this order.
+_AGENT_I32, _AGENT_BOOL, _AGENT_I8 = kernels.AGENT_I32, kernels.AGENT_BOOL, kernels.AGENT_I8
+_CELL_I32, _ENV_I32, _ENV_BOOL = kernels.CELL_I32, kernels.ENV_I32, kernels.ENV_BOOL
+_BLOCKS = {"agent_i32": _AGENT_I32, "agent_bool": _AGENT_BOOL, "agent_i8": _AGENT_I8,
+           "cell_i32": _CELL_I32, "env_i32": _ENV_I32, "env_bool": _ENV_BOOL}
+_VIEW_NAMES = frozenset({name for names in _BLOCKS.values() for name in names}
+                        | {"stack", "blocked_pad", "agent_grid", "distances", "distances_t",
+                           "_dist_rows", "_dist_cols"})
+
 
 class MAPFWorld:
     """State of ``num_envs`` envs of ``config.num_agents`` agents on one map.
@@ -60,6 +70,38 @@ class MAPFWorld:
     would take about 1 GB).
     """
 
+    # views of the blocks (_bind_views)
+    positions: np.ndarray
+    goals: np.ndarray
+    targets: np.ndarray
+    agent_mark: np.ndarray
+    window_at: np.ndarray
+    task_cursor: np.ndarray
+    table_goal: np.ndarray
+    stack: np.ndarray
+    active: np.ndarray
+    at_goal: np.ndarray
+    invalid: np.ndarray
+    collided: np.ndarray
+    reached: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    live_rows: np.ndarray
+    headings: np.ndarray
+    flags: np.ndarray
+    occupancy: np.ndarray
+    claims: np.ndarray
+    step_count: np.ndarray
+    num_on_goal: np.ndarray
+    env_done: np.ndarray
+    all_envs: np.ndarray
+    blocked_pad: np.ndarray
+    agent_grid: np.ndarray
+    distances: np.ndarray | None
+    distances_t: np.ndarray | None
+    _dist_rows: np.ndarray
+    _dist_cols: np.ndarray
+
     def __init__(self, config: EnvConfig, num_envs: int = 1,
                  pools: tuple[np.ndarray, np.ndarray] | None = None,
                  lifelong: bool = False, has_tasks: bool = False) -> None:
@@ -69,65 +111,56 @@ class MAPFWorld:
         self.num_envs, self.num_agents, self.num_cells = e, n, c
         self.neighbors = grid.neighbors
         r = config.obs_radius
-        # the map padded by r cells of obstacle on every side: every observation row is then
-        # one contiguous copy (see kernels.observe_kernel)
-        self.blocked_pad = np.pad((~grid.passable).astype(np.float32), r,
+        # Same-typed, same-shaped arrays live in a few blocks, and the named arrays below are
+        # views of them: the one-call step of the PettingZoo env passes the blocks (22
+        # arguments instead of 41; numba unboxes every array argument of every call, about
+        # 50 ns each). Pickling keeps the blocks and rebuilds the views (_bind_views).
+        self.padded_shape = (grid.height + 2 * r, grid.width + 2 * r)
+        self.padded_cells = self.padded_shape[0] * self.padded_shape[1]
+        self.agent_i32 = np.zeros((len(_AGENT_I32), e, n), dtype=np.int32)
+        self.agent_bool = np.zeros((len(_AGENT_BOOL), e, n), dtype=np.bool_)
+        self.agent_i8 = np.zeros((len(_AGENT_I8), e, n), dtype=np.int8)
+        self.cell_i32 = np.full((len(_CELL_I32), e, c), -1, dtype=np.int32)
+        self.env_i32 = np.zeros((len(_ENV_I32), e), dtype=np.int32)
+        self.env_bool = np.zeros((len(_ENV_BOOL), e), dtype=np.bool_)
+        # row 0: the map padded by r cells of obstacle on every side (every observation row is
+        # then one contiguous copy, see kernels.observe_kernel); rows 1..E: the agents
+        self.pad_maps = np.zeros((1 + e, self.padded_cells), dtype=np.float32)
+        self.pad_maps[0] = np.pad((~grid.passable).astype(np.float32), r,
                                   constant_values=1.0).reshape(-1)
-        self.width = grid.width
-        self.radius = config.obs_radius
-        self.max_cycles = config.max_cycles
-        self.weights = config.reward.weights()
-        self.positions = np.zeros((e, n), dtype=np.int32)
-        self.goals = np.zeros((e, n), dtype=np.int32)
-        self.active = np.zeros((e, n), dtype=np.bool_)
-        self.at_goal = np.zeros((e, n), dtype=np.bool_)
-        self.headings = np.zeros((e, n), dtype=np.int8)
-        self.occupancy = np.full((e, c), -1, dtype=np.int32)
-        self.claims = np.full((e, c), -1, dtype=np.int32)
         # Distance tables, padded like the other observation maps: uint16 when every finite
         # distance (< cells) stays more than 2r below the sentinel 65535 (the observation kernel
         # relies on that gap, see kernels._observe_row), which halves what it streams through.
         compact = c + 2 * r + 2 < np.iinfo(np.uint16).max
         self.table_dtype = np.uint16 if compact else np.int32
         self.table_unreachable = int(np.iinfo(np.uint16).max if compact else UNREACHABLE)
-        self.padded_shape = (grid.height + 2 * r, grid.width + 2 * r)
-        self.padded_cells = self.padded_shape[0] * self.padded_shape[1]
-        self.distances: np.ndarray | None = None     # allocated by _ensure_tables
-        self.distances_t: np.ndarray | None = None
-        self._dist_rows = self._dist_cols = np.zeros((0, 0), dtype=self.table_dtype)
-        self.table_goal = np.full((e, n), -1, dtype=np.int32)
+        #: ``(2, E*N, P)``: the row-major and the transposed tables (allocated by _ensure_tables)
+        self.tables: np.ndarray | None = None
+        self._bind_views()
+        self.width = grid.width
+        self.radius = config.obs_radius
+        self.max_cycles = config.max_cycles
+        self.weights = config.reward.weights()
+        self.agent_mark[:] = -1
+        self.window_at[:] = -1
+        self.table_goal[:] = -1
+        self.all_envs[:] = True
         self._bfs_scratch = np.empty(c, dtype=np.int32)
         size = 2 * r + 1
         self.windows = np.zeros((e * n, size * size), dtype=np.float32)
-        self.window_at = np.full((e, n), -1, dtype=np.int32)
         self.geometry = kernels.cell_geometry(grid.height, grid.width, r)
         self.padded_width = grid.width + 2 * r
         # the window size as the length of a tuple: numba compiles the observation kernels once
         # per size with constant loop bounds (fully unrolled rows), and caches them
         self._window = (0,) * size
-        self.agent_grid = np.zeros((e, self.padded_cells), dtype=np.float32)
-        self.agent_mark = np.full((e, n), -1, dtype=np.int32)
-        self.targets = np.zeros((e, n), dtype=np.int32)
-        self.flags = np.zeros((e, n), dtype=np.int8)
-        self.stack = np.zeros(n, dtype=np.int32)
-        self.invalid = np.zeros((e, n), dtype=np.bool_)
-        self.collided = np.zeros((e, n), dtype=np.bool_)
-        self.reached = np.zeros((e, n), dtype=np.bool_)
         self.rewards = np.zeros((e, n), dtype=np.float32)
-        self.terminated = np.zeros((e, n), dtype=np.bool_)
-        self.truncated = np.zeros((e, n), dtype=np.bool_)
-        self.step_count = np.zeros(e, dtype=np.int32)
-        self.num_on_goal = np.zeros(e, dtype=np.int32)
         self.returns = np.zeros(e, dtype=np.float64)
-        self.env_done = np.zeros(e, dtype=np.bool_)
-        self.all_envs = np.ones(e, dtype=np.bool_)
         self.instances: list[Instance | None] = [None] * e
         # checkpoint sequences (one per agent until load() says otherwise)
         self.task_cells = np.zeros((e, n), dtype=np.int32)
         self.task_start = np.tile(np.arange(n, dtype=np.int64), (e, 1))
         self.task_len = np.ones((e, n), dtype=np.int32)
         self.task_cap = np.ones((e, n), dtype=np.int32)
-        self.task_cursor = np.zeros((e, n), dtype=np.int32)
         self.visits = np.zeros((e, n), dtype=np.int32)
         self.task_key = np.zeros(e, dtype=np.uint64)
         self.task_flags = np.zeros(e, dtype=np.int64)
@@ -248,10 +281,8 @@ class MAPFWorld:
         if self.distances is not None:
             return
         e, n, p = self.num_envs, self.num_agents, self.padded_cells
-        self.distances = np.full((e, n, p), self.table_unreachable, dtype=self.table_dtype)
-        self.distances_t = np.full_like(self.distances, self.table_unreachable)
-        self._dist_rows = self.distances.reshape(e * n, p)
-        self._dist_cols = self.distances_t.reshape(e * n, p)
+        self.tables = np.full((2, e * n, p), self.table_unreachable, dtype=self.table_dtype)
+        self._bind_views()
         self.table_goal[:] = -1
         self._tables_stale = True
         for k, inst in enumerate(self.instances):
@@ -318,6 +349,25 @@ class MAPFWorld:
             self._bad_action(actions, code)
         return code == -1
 
+    def single_step_args(self, actions: np.ndarray, cell_pattern: np.ndarray,
+                         info_keys: np.ndarray) -> tuple:
+        """The arguments of :func:`kernels.single_step_kernel` after ``obs_out, max_cycles``
+        (env 0 of a world of one env, one goal per agent; the distance tables allocated and
+        current). They stay valid until :meth:`single_step_stale` says otherwise."""
+        assert self.num_envs == 1 and not self.has_tasks
+        if self._tables_stale:
+            self._refresh_tables()
+        return (self.neighbors, actions, self.agent_i32, self.agent_bool, self.agent_i8,
+                self.cell_i32, self.env_i32, self.env_bool, self.rewards, self.returns,
+                self.weights, self.config.remove_on_goal, self.pad_maps, self.tables,
+                self.geometry, self.padded_width, self.windows, self._window, cell_pattern,
+                info_keys)
+
+    def single_step_stale(self, args: tuple) -> bool:
+        """Whether ``args`` of :meth:`single_step_args` need rebuilding: the goals changed
+        since (a reset), or the tables were allocated."""
+        return self._tables_stale or args[13] is not self.tables   # 13: tables
+
     def _bad_action(self, actions: np.ndarray, row: int) -> None:
         e, i = divmod(row, self.num_agents)
         raise InvalidActionError(
@@ -358,20 +408,37 @@ class MAPFWorld:
         kernels.action_mask_kernel(self.neighbors, self.positions, self.active, out)
         return out
 
-    # -- pickling -------------------------------------------------------------------------------
+    # -- the blocks' views and pickling -----------------------------------------------------------
+    def _bind_views(self) -> None:
+        """Name the views of the blocks (the attributes of the class docstring)."""
+        for block, names in _BLOCKS.items():
+            arr = getattr(self, block)
+            for k, name in enumerate(names):
+                setattr(self, name, arr[k])
+        self.stack = self.agent_i32[_AGENT_I32.index("_stack_row"), 0]   # (N,) scratch
+        self.blocked_pad = self.pad_maps[0]
+        self.agent_grid = self.pad_maps[1:]
+        e, n = self.num_envs, self.num_agents
+        if self.tables is None:
+            self.distances = self.distances_t = None
+            self._dist_rows = self._dist_cols = np.zeros((0, 0), dtype=self.table_dtype)
+        else:
+            self._dist_rows, self._dist_cols = self.tables[0], self.tables[1]
+            self.distances = self._dist_rows.reshape(e, n, -1)
+            self.distances_t = self._dist_cols.reshape(e, n, -1)
+
     def __getstate__(self) -> dict:
         state = self.__dict__.copy()
-        del state["_dist_rows"], state["_dist_cols"]  # views; pickle would copy them apart
+        for name in _VIEW_NAMES:   # views: pickle would copy them apart from their blocks
+            state.pop(name, None)
         return state
 
     def __setstate__(self, state: dict) -> None:
+        if "agent_i32" not in state:
+            raise TypeError("this MAPFWorld was pickled by an older version (separate arrays, "
+                            "no blocks); rebuild the env instead")
         self.__dict__.update(state)
-        rows = self.num_envs * self.num_agents
-        if self.distances is None or self.distances_t is None:
-            self._dist_rows = self._dist_cols = np.zeros((0, 0), dtype=self.table_dtype)
-        else:
-            self._dist_rows = self.distances.reshape(rows, -1)
-            self._dist_cols = self.distances_t.reshape(rows, -1)
+        self._bind_views()
 
     # -- views ----------------------------------------------------------------------------------
     def current_instance(self, env_index: int, agents: np.ndarray | None = None,
