@@ -27,8 +27,9 @@ side by side and compares every ``last()``, ``agents``, ``agent_selection``, ``r
   no agents left warns and does nothing.
 
 ``unwrapped`` is this env; the core's read-outs (``instance()``, ``grid``, ``positions``,
-``at_goal``, ``num_steps``, ``max_cycles``, ``build_observations``, ...) are reachable on it
-directly and as ``env.parallel``.
+``at_goal``, ``num_steps``, ``max_cycles``, ``build_observations``, ...: every public name of
+:class:`~mapf_env.envs.parallel.MAPFParallelEnv` that ``AECEnv`` does not define, listed in
+``FORWARDED``) are reachable on it directly and as ``env.parallel``.
 """
 
 from __future__ import annotations
@@ -45,11 +46,15 @@ from mapf_env.envs.parallel import MAPFParallelEnv
 from mapf_env.errors import InvalidActionError
 from mapf_env.types import NUM_ACTIONS
 
-#: Attributes that exist only after ``reset`` (reading them before raises AttributeError).
-assert NUM_ACTIONS == 5  # the bounds test of MAPFAECEnv.step spells it out
-
-_AFTER_RESET = frozenset({"rewards", "terminations", "truncations", "infos", "agent_selection",
-                          "agents", "_cumulative_rewards"})
+#: The AEC state that ``reset`` creates: each public name is a property over a private slot,
+#: which this module's per-turn code reads and writes directly. Reading one before ``reset``
+#: raises AttributeError, as PettingZoo's order-enforcing wrapper did. (Not ``__getattr__``:
+#: a class with one loses CPython's specialised attribute access on all its instances, which
+#: cost about a third of an AEC turn; nor class-level stand-ins shadowed by instance
+#: attributes, which slow every read of those names.)
+_STATE = {"agents": "_s_agents", "agent_selection": "_s_sel", "rewards": "_s_rewards",
+          "terminations": "_s_terms", "truncations": "_s_truncs", "infos": "_s_infos",
+          "_cumulative_rewards": "_s_cum"}
 
 
 class MAPFAECEnv(AECEnv):
@@ -81,15 +86,6 @@ class MAPFAECEnv(AECEnv):
 
     def action_space(self, agent: str):
         return self.parallel.action_space(agent)
-
-    def __getattr__(self, name: str) -> Any:
-        # only reached for names this object lacks: the AEC state before reset, or a read-out
-        # of the core (instance(), grid, positions, ...)
-        if name in _AFTER_RESET:
-            raise AttributeError(f"{name} cannot be accessed before reset")
-        if name.startswith("_") or name == "parallel":
-            raise AttributeError(name)
-        return getattr(self.parallel, name)
 
     @property
     def max_cycles(self) -> int:
@@ -146,7 +142,7 @@ class MAPFAECEnv(AECEnv):
         self._last = n - 1
         self._turn = 0
         self._slow = True
-        self.agent_selection = order[0]
+        self._s_sel = order[0]
 
     def observe(self, agent: str) -> Any:
         if not self._has_reset:
@@ -154,9 +150,12 @@ class MAPFAECEnv(AECEnv):
         return self._observations[agent]
 
     def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        agent = self.agent_selection  # before reset: AttributeError, as under the wrapper
-        return (self._observations[agent] if observe else None, self._cumulative_rewards[agent],
-                self.terminations[agent], self.truncations[agent], self.infos[agent])
+        try:
+            agent = self._s_sel
+        except AttributeError:   # before reset, as under the wrapper
+            raise AttributeError("agent_selection cannot be accessed before reset") from None
+        return (self._observations[agent] if observe else None, self._s_cum[agent],
+                self._s_terms[agent], self._s_truncs[agent], self._s_infos[agent])
 
     def step(self, action: Any) -> None:
         if self._slow:
@@ -164,7 +163,7 @@ class MAPFAECEnv(AECEnv):
             return
         self._has_updated = True
         if action.__class__ is not int or not 0 <= action < 5:   # 5: NUM_ACTIONS
-            action = self._check_action(self.agent_selection, action)
+            action = self._check_action(self._s_sel, action)
         turn = self._turn
         self._acts[turn] = action
         if turn == self._last:
@@ -172,7 +171,7 @@ class MAPFAECEnv(AECEnv):
             return
         turn += 1
         self._turn = turn
-        self.agent_selection = self._order[turn]
+        self._s_sel = self._order[turn]
 
     def _step_slow(self, action: Any) -> None:
         if not self._has_reset:
@@ -203,7 +202,7 @@ class MAPFAECEnv(AECEnv):
         self.rewards = zero.copy()   # a copy is several times cheaper than fromkeys
         self._slow = False
         self._turn = 1
-        self.agent_selection = self._order[1]
+        self._s_sel = self._order[1]
 
     def _check_action(self, agent: str, action: Any) -> Any:
         if action is not None and self.parallel.action_space(agent).contains(action):
@@ -221,19 +220,19 @@ class MAPFAECEnv(AECEnv):
             buf[self._rows] = self._acts
         obs, rewards, terminations, truncations, infos = core._advance()
         self._observations = obs
-        self.terminations, self.truncations, self.infos = terminations, truncations, infos
-        self.rewards = rewards
-        self._cumulative_rewards = rewards.copy()
+        self._s_terms, self._s_truncs, self._s_infos = terminations, truncations, infos
+        self._s_rewards = rewards
+        self._s_cum = rewards.copy()
         live = core.agents
         if len(live) == len(obs):
-            self.agents = live[:]
+            agents = self._s_agents = live[:]
         else:  # the ended agents follow the live ones, sorted by name as parallel_to_aec does
             alive = set(live)
-            self.agents = live + sorted((a for a in obs if a not in alive), key=str)
+            agents = self._s_agents = live + sorted((a for a in obs if a not in alive), key=str)
         self._slow = True   # dead steps, or the next cycle's first turn
         if live:
             self._start_cycle(live)
-        self._dead = len(self.agents) - len(live)   # the core's live agents are never ended
+        self._dead = len(agents) - len(live)   # the core's live agents are never ended
         if self._dead:
             self._deads_step_first()
 
@@ -268,16 +267,52 @@ class MAPFAECEnv(AECEnv):
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, slot in _STATE.items():   # pickled when the state had its public names
+            if name in state:
+                state[slot] = state.pop(name)
         self.__dict__.update(state)
         if "_acts" in state:
             self._pack = struct.Struct(f"={len(self._acts)}q").pack_into
 
 
+def _state(name: str, slot: str) -> property:
+    def read(self: MAPFAECEnv) -> Any:
+        try:
+            return getattr(self, slot)
+        except AttributeError:
+            raise AttributeError(f"{name} cannot be accessed before reset") from None
+
+    def write(self: MAPFAECEnv, value: Any) -> None:
+        setattr(self, slot, value)
+
+    return property(read, write, doc=f"The AEC state ``{name}`` (kept in ``{slot}``).")
+
+
+for _name, _slot in _STATE.items():
+    setattr(MAPFAECEnv, _name, _state(_name, _slot))
+
+
+def _forward(name: str) -> property:
+    def read(self: MAPFAECEnv) -> Any:
+        return getattr(self.parallel, name)
+    return property(read, doc=f"The core's ``{name}`` (:class:`MAPFParallelEnv`).")
+
+
+#: The core's read-outs reachable on the AEC env: every public name of MAPFParallelEnv that
+#: neither AECEnv nor this class defines (methods come back bound to the core), and ``config``.
+FORWARDED = tuple(sorted(
+    ({name for name in vars(MAPFParallelEnv) if not name.startswith("_")} | {"config"})
+    - set(dir(AECEnv)) - set(vars(MAPFAECEnv))
+    - {"metadata", "render_mode", "possible_agents", "state_space"}))   # set by __init__
+for _name in FORWARDED:
+    setattr(MAPFAECEnv, _name, _forward(_name))
+
+
 def _turns(env: MAPFAECEnv) -> Iterator[str]:
-    while env.agents:
+    while env._s_agents:
         assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"
         env._has_updated = False
-        yield env.agent_selection
+        yield env._s_sel
 
 
 def _turns_upto(env: MAPFAECEnv, max_iter: int) -> Iterator[str]:
