@@ -6,21 +6,31 @@ Rows (``--rows``, default both):
   shelf, then drop at a side station), ``task_mode="lifelong"``, 1,000 steps. Target: <= 30 s
   in all (env construction, reset and the whole episode).
 * ``4000``: ``warehouse-20-40-10-2-2``, 4,000 agents, same task stream, ``--steps-4000``
-  steps (default 200). Target: <= 1 s per step.
+  steps (default 200). Target: <= 1 s per step, the first one included.
 
-Each row builds a fresh env, warms the numba kernels up on a 20-step episode first (untimed,
-compilation or cache loading), then times: construction + ``reset`` (``setup s``), the episode
-(``episode s``: ``run_episode`` wall time, policy + env), per step (mean, and the largest
-step), throughput, and the process's peak resident memory (``ru_maxrss``, whole process).
+Each row runs ``--policy`` (default ``pibt``) and then ``--baseline`` (default
+``pibt:fill_budget=all``: every distance row filled in the step its goal appears, plain PIBT at
+any scale, the old default; ``none`` skips it), each in a fresh Python process started
+``--gap`` seconds after the previous one ended, so that every run pays the first touch of its
+own memory as a fresh process does (on this VM, memory a process freed is fast to touch again for
+a few seconds after, and costly again later; a second run in the same process would look
+faster). Each run warms the numba kernels up on a 20-step episode first (untimed, compilation
+or cache loading), then times: construction + ``reset`` (``setup s``), the episode (``episode
+s``: ``run_episode`` wall time, policy + env), the first step, the mean step and the largest
+step (policy + env step), throughput, goals, collisions, the process's peak resident memory
+(``ru_maxrss``) and the 1-minute load average when the run started.
 
     python benchmarks/lifelong_scale.py
-    python benchmarks/lifelong_scale.py --rows 4000 --steps-4000 100 --policy pibt
+    python benchmarks/lifelong_scale.py --rows 4000 --steps-4000 200
 """
 
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import resource
+import subprocess
 import sys
 import time
 from pathlib import Path
@@ -42,6 +52,7 @@ def run_row(map_name: str, agents: int, steps: int, policy_spec: str, seed: int)
     warm = mapf_env.parallel_env(map_name, None, num_agents=min(agents, 50), goals="warehouse",
                                  task_mode="lifelong", max_cycles=20)
     run_episode(warm, make_policy(policy_spec), seed=seed)
+    load = os.getloadavg()[0]
     t0 = time.perf_counter()
     env = mapf_env.parallel_env(map_name, None, num_agents=agents, goals="warehouse",
                                 task_mode="lifelong", max_cycles=steps, observations=False)
@@ -51,32 +62,52 @@ def run_row(map_name: str, agents: int, steps: int, policy_spec: str, seed: int)
     rec = run_episode(env, policy, seed=seed)
     total = time.perf_counter() - t0
     per_step = [s.action_time_s + s.env_step_time_s for s in rec.steps]
-    return {"map": map_name, "agents": agents, "steps": rec.num_steps, "setup_s": setup,
-            "episode_s": rec.wall_time_s, "total_s": total,
-            "mean_step_s": sum(per_step) / len(per_step), "max_step_s": max(per_step),
-            "throughput": rec.throughput, "goals": sum(rec.goals_reached),
-            "collisions": sum(s.collisions for s in rec.steps), "peak_mib": _peak_mib()}
+    return {"map": map_name, "agents": agents, "policy": policy_spec, "steps": rec.num_steps,
+            "setup_s": setup, "episode_s": rec.wall_time_s, "total_s": total,
+            "first_step_s": per_step[0], "mean_step_s": sum(per_step) / len(per_step),
+            "max_step_s": max(per_step), "throughput": rec.throughput,
+            "goals": sum(rec.goals_reached), "collisions": sum(s.collisions for s in rec.steps),
+            "peak_mib": _peak_mib(), "load": load}
+
+
+def _in_fresh_process(key: str, steps: int, spec: str, seed: int) -> dict:
+    cmd = [sys.executable, __file__, "--one", key, str(steps), spec, str(seed)]
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    return json.loads(out.strip().splitlines()[-1])
 
 
 def main(argv: list[str] | None = None) -> int:
+    if argv is None and len(sys.argv) == 6 and sys.argv[1] == "--one":
+        key, steps, spec, seed = sys.argv[2], int(sys.argv[3]), sys.argv[4], int(sys.argv[5])
+        print(json.dumps(run_row(*ROWS[key], steps, spec, seed)))
+        return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=sorted(ROWS))
     parser.add_argument("--steps-1000", type=int, default=1000)
     parser.add_argument("--steps-4000", type=int, default=200)
     parser.add_argument("--policy", default="pibt")
+    parser.add_argument("--baseline", default="pibt:fill_budget=all",
+                        help="second policy run side by side ('none': skip)")
+    parser.add_argument("--gap", type=float, default=8.0,
+                        help="seconds between runs (default 8)")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    print(f"| map | agents | steps | setup s | episode s | total s | mean s/step | max s/step "
-          f"| throughput | goals | collisions | peak MiB |  (policy {args.policy})")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
+    specs = [args.policy] + ([] if args.baseline.lower() == "none" else [args.baseline])
+    print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    print("| map | agents | policy | steps | setup s | episode s | total s | first s/step "
+          "| mean s/step | max s/step | throughput | goals | collisions | peak MiB | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key in args.rows:
-        map_name, agents = ROWS[key]
         steps = args.steps_1000 if key == "1000" else args.steps_4000
-        r = run_row(map_name, agents, steps, args.policy, args.seed)
-        print(f"| {r['map']} | {r['agents']} | {r['steps']} | {r['setup_s']:.2f} | "
-              f"{r['episode_s']:.2f} | {r['total_s']:.2f} | {r['mean_step_s']:.4f} | "
-              f"{r['max_step_s']:.4f} | {r['throughput']:.2f} | {r['goals']} | "
-              f"{r['collisions']} | {r['peak_mib']:.0f} |", flush=True)
+        for spec in specs:
+            time.sleep(args.gap)
+            r = _in_fresh_process(key, steps, spec, args.seed)
+            print(f"| {r['map']} | {r['agents']} | `{r['policy']}` | {r['steps']} | "
+                  f"{r['setup_s']:.2f} | {r['episode_s']:.2f} | {r['total_s']:.2f} | "
+                  f"{r['first_step_s']:.4f} | {r['mean_step_s']:.4f} | {r['max_step_s']:.4f} | "
+                  f"{r['throughput']:.2f} | {r['goals']} | {r['collisions']} | "
+                  f"{r['peak_mib']:.0f} | {r['load']:.2f} |", flush=True)
+    print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
 

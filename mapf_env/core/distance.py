@@ -162,6 +162,95 @@ class DistanceRows:
         return out
 
 
+
+class GoalRows(DistanceRows):
+    """Distance rows shared by goal, for many agents whose goals keep changing (the PIBT policy).
+
+    The table has ``num_agents + 1`` slots; the last one (:attr:`zero_row`) is all zeros. Rules:
+
+    * **Sharing.** Agents with the same goal read the same slot: one BFS per distinct goal.
+    * **Caching.** A slot that no agent reads any more keeps its distances; a later agent with
+      that goal takes it back without a BFS. Slots are recycled least recently released first
+      (never-used slots count as released at the start, in slot order), so the cache holds the
+      goals released most recently (a warehouse's few drop stations stay filled).
+    * **Budget.** :meth:`update` fills at most ``max_fills`` slots (agents in the order given);
+      an agent whose goal needs a slot beyond that gets slot -1 (no row yet) and asks again on
+      the next call.
+
+    There are never more distinct goals than agents, so a slot is always free when one is
+    needed. Memory: at most ``(num_agents + 1) x cells`` (the table is allocated unwritten; a
+    slot's pages are touched by its first BFS).
+    """
+
+    __slots__ = ("agent_row", "refs", "filled", "_row_of", "_released")
+
+    def __init__(self, neighbors: np.ndarray, num_agents: int, *,
+                 dtype: np.dtype | type | None = None) -> None:
+        super().__init__(neighbors, int(num_agents) + 1, dtype=dtype)
+        self.table[self.zero_row] = 0
+        self.agent_row = np.full(int(num_agents), -1, dtype=np.int32)
+        self.refs = np.zeros(self.num_rows, dtype=np.int32)
+        self.filled = 0   # slots filled by the last update
+        self._row_of = np.full(int(neighbors.shape[0]), -1, dtype=np.int32)  # source -> slot
+        self._released: dict[int, None] = dict.fromkeys(range(int(num_agents)))  # LRU order
+
+    @property
+    def zero_row(self) -> int:
+        return self.num_rows - 1
+
+    def update(self, agents: np.ndarray, goals: np.ndarray,
+               max_fills: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Point each agent ``agents[k]`` at a slot holding the distances to ``goals[k]``
+        (filling at most ``max_fills`` slots, None: all, in one numba call). Returns
+        ``(slots, got)``: the slot of each agent (int32, -1: no row yet) and the positions ``k``
+        (int64, ascending) whose agent got a slot in this call."""
+        agents = np.asarray(agents, dtype=np.int64).reshape(-1)
+        goals = np.asarray(goals, dtype=np.int32).reshape(-1)
+        current = self.agent_row[agents]
+        stale = np.flatnonzero((current < 0) | (self.sources[current] != goals))
+        budget = self.num_rows if max_fills is None else int(max_fills)
+        fill_slots: list[int] = []
+        got: list[int] = []
+        for k in stale.tolist():
+            agent = int(agents[k])
+            goal = int(goals[k])
+            old = int(self.agent_row[agent])
+            if old >= 0:
+                self._release(old)
+            slot = int(self._row_of[goal])
+            if slot < 0 and len(fill_slots) < budget:
+                slot = self._recycle(goal)
+                fill_slots.append(slot)
+            if slot >= 0:
+                if self.refs[slot] == 0:
+                    self._released.pop(slot, None)
+                self.refs[slot] += 1
+                got.append(k)
+            self.agent_row[agent] = slot
+        self.filled = len(fill_slots)
+        if fill_slots:
+            slots = np.asarray(fill_slots, dtype=np.int64)
+            bfs_fill_rows(self.neighbors, self.sources[slots], slots, self.table,
+                          self.unreachable, self._queue)
+        return self.agent_row[agents].copy(), np.asarray(got, dtype=np.int64)
+
+    def _release(self, slot: int) -> None:
+        self.refs[slot] -= 1
+        if self.refs[slot] == 0:
+            self._released[slot] = None   # most recently released last
+
+    def _recycle(self, goal: int) -> int:
+        """The least recently released slot, now assigned to ``goal`` (filled by the caller)."""
+        slot = next(iter(self._released))
+        del self._released[slot]
+        old = int(self.sources[slot])
+        if old >= 0:
+            self._row_of[old] = -1
+        self.sources[slot] = goal
+        self._row_of[goal] = slot
+        return slot
+
+
 @nb.njit(cache=True, nogil=True)
 def component_labels(neighbors: np.ndarray, removed: np.ndarray) -> np.ndarray:
     """Connected-component label of every cell of the map without the ``removed`` cells

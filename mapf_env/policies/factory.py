@@ -82,18 +82,18 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             raise MapfEnvError(f"expected options of policy 'pibt' among ['fill_budget', "
                                f"'lanes', 'swap'], found {unknown}")
         merged = {**planner_options, **options}
-        budget = merged.get("fill_budget")
+        budget = merged.get("fill_budget", "auto")
         if "lanes" in merged:
             from mapf_env.policies.lanes import LanePIBTPolicy
 
-            if budget is not None:
+            if "fill_budget" in merged:
                 raise MapfEnvError("expected either 'lanes' or 'fill_budget' for policy 'pibt', "
                                    "found both")
             return LanePIBTPolicy(penalty=merged["lanes"], swap=bool(merged.get("swap", True)),
                                   seed=seed, name=str(spec))
         return PIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
                           name=str(spec) if options else None,
-                          fill_budget=None if budget is None else int(budget))
+                          fill_budget=budget)
     if name == "learned":
         from mapf_env.policies.learned_spec import make_learned
 

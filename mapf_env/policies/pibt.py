@@ -9,18 +9,29 @@ episode, which is what PIBT's progress argument needs and what lifelong operatio
 agent's goal changes it simply gets new preferences (its distance row is refilled by BFS);
 nothing is replanned.
 
-Memory: one compact distance row per agent (:class:`~mapf_env.core.distance.DistanceRows`,
-``agents x cells`` uint16 on grids of at most 65,535 cells), refilled only for agents whose goal
-changed, all of a step's changed rows in one numba call. ``needs_observations = False``: the
-policy never reads observation windows.
+Memory: compact distance rows shared by goal (:class:`~mapf_env.core.distance.GoalRows`: one
+uint16 row per distinct goal on grids of at most 65,535 cells, a released row kept as a cache
+until it is recycled, least recently released first), filled only for goals that have no row,
+all of a step's fills in one numba call. ``needs_observations = False``: the policy never reads
+observation windows.
 
-Row budget (``fill_budget=k``, default None: unbounded): at most ``k`` rows are refilled in one
-step, the agents with changed goals taken in agent order; an agent still waiting for its row
-ranks its moves by a zero row (every move equally good, PIBT's random tie-break decides) and
-keeps counting as away from its goal, so its priority rises until its row is filled, at most
-``ceil(changed / k)`` steps later. At 4,000 agents the first step fills 4,000 rows (several
-seconds); ``"pibt:fill_budget=500"`` spreads them over 8 steps. With the default every step
-fills every changed row, which is plain PIBT.
+Row budget (``fill_budget``): how many rows one step may fill.
+
+* ``"auto"`` (the default): ``max(1, AUTO_FILL_CELLS // cells)`` rows, i.e. about 128 MB of
+  uint16 rows and 0.3 s of BFS per step on this project's 2-core machine (1,203 rows on the
+  55,760-cell warehouse-20-40-10-2-2). Below that many new goals per step (every step of the
+  package's tests and of maps up to 67,000 cells with fewer agents than 1,000) it is plain PIBT,
+  move for move.
+* ``"all"`` (or None): every row every step, plain PIBT at any scale (4,000 agents on the map
+  above: a first step of about 2 s).
+* an integer ``k``: at most ``k`` rows.
+
+Goals that need a row beyond the budget are taken in agent order. An agent still waiting for its
+row ranks its moves by the Manhattan distance from each neighbour cell to its goal (PIBT's
+random tie-break below it, the same noise draw as plain PIBT), reads an all-zero row in the swap
+test (it starts no swap), and keeps counting as away from its goal, so its priority rises until
+its row is filled, ``ceil(new goals / k)`` steps later at most; its initial tie-breaker
+(distance / cells) is added then.
 """
 
 from __future__ import annotations
@@ -29,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from mapf_env.core.distance import DistanceRows
+from mapf_env.core.distance import GoalRows
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.pibt import (
     PIBTScratch,
@@ -41,7 +52,10 @@ from mapf_env.planners.pibt import (
 )
 from mapf_env.policies.base import instance_agents
 
-__all__ = ["PIBTPolicy"]
+__all__ = ["AUTO_FILL_CELLS", "PIBTPolicy"]
+
+#: Cells of distance rows that ``fill_budget="auto"`` fills per step at most (2**26).
+AUTO_FILL_CELLS = 1 << 26
 
 
 class PIBTPolicy:
@@ -51,16 +65,15 @@ class PIBTPolicy:
         swap: lacam3's swap operation (default True, as the PIBT planner).
         seed: tie-breaking seed for every episode; None takes the episode seed of :meth:`reset`.
         name: label in records and plots.
-        fill_budget: distance rows refilled per step at most (module docstring; None: all).
+        fill_budget: rows filled per step at most: ``"auto"`` (default), ``"all"``/None
+            (unbounded) or an int >= 1 (module docstring).
     """
 
     needs_observations = False
 
     def __init__(self, *, swap: bool = True, seed: int | None = None,
-                 name: str | None = None, fill_budget: int | None = None) -> None:
-        if fill_budget is not None and (isinstance(fill_budget, bool) or int(fill_budget) < 1):
-            raise MapfEnvError(f"expected fill_budget >= 1 or None, found {fill_budget!r}")
-        self.fill_budget = None if fill_budget is None else int(fill_budget)
+                 name: str | None = None, fill_budget: int | str | None = "auto") -> None:
+        self.fill_budget = _budget(fill_budget)
         self.swap = bool(swap)
         self.seed = seed
         self.name = name or ("pibt" if swap else "pibt:swap=false")
@@ -68,11 +81,12 @@ class PIBTPolicy:
         self._rng = np.random.default_rng(seed)
         self._agents: list[str] = []
         self._index: dict[str, int] = {}
-        self._dist: DistanceRows | None = None
+        self._dist: GoalRows | None = None
         self._priorities = np.zeros(0, dtype=np.float64)
         self._grid: Any = None
         self._scratch: PIBTScratch | None = None
         self._fresh = np.zeros(0, dtype=bool)
+        self._max_fills: int | None = None
 
     def reset(self, env: Any, seed: int | None = None) -> None:
         """Forget priorities and distance rows; reseed the tie-breaking."""
@@ -87,34 +101,25 @@ class PIBTPolicy:
         self._index = {a: i for i, a in enumerate(self._agents)}
         self._grid = instance.grid
         n = len(self._agents)
-        # slot n: the zero row of agents waiting for theirs (fill_budget)
-        self._dist = DistanceRows(instance.grid.neighbors, n + 1)
-        self._dist.table[n] = 0
+        self._dist = GoalRows(instance.grid.neighbors, n)
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
+        budget = self.fill_budget
+        self._max_fills = (max(1, AUTO_FILL_CELLS // instance.grid.num_cells)
+                           if isinstance(budget, str) else budget)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Distance rows and initial priorities for agents whose goal changed; returns the row
-        each agent ranks its moves by (its own, or the zero row while it waits for it)."""
+        each agent ranks its moves by (its goal's, or the zero row while it waits for it)."""
         assert self._dist is not None
-        use = rows
-        stale = np.flatnonzero(self._dist.sources[rows] != goals)
-        if self.fill_budget is not None and stale.size > self.fill_budget:
-            waiting = stale[self.fill_budget:]
-            keep = np.ones(rows.shape[0], dtype=bool)
-            keep[waiting] = False
-            changed = np.flatnonzero(keep)[self._dist.assign(goals[keep], rows[keep])]
-            use = rows.copy()
-            use[waiting] = self._dist.num_rows - 1
-        else:
-            changed = self._dist.assign(goals, rows)  # positions k whose slot rows[k] changed
-        fresh = changed[self._fresh[rows[changed]]]
+        use, got = self._dist.update(rows, goals, self._max_fills)
+        fresh = got[self._fresh[rows[got]]]
         if fresh.size:  # PIBT's initial tie-breaker: distance / cells
-            slots = rows[fresh]
-            d = self._dist.lookup(slots, cells[fresh])
-            # + what it gained while waiting for its row (0 without a fill_budget)
-            self._priorities[slots] += init_priorities(d, self._grid.num_cells)
-            self._fresh[slots] = False
+            d = self._dist.lookup(use[fresh], cells[fresh])
+            # + what it gained while waiting for its row (0 when it did not wait)
+            self._priorities[rows[fresh]] += init_priorities(d, self._grid.num_cells)
+            self._fresh[rows[fresh]] = False
+        use[use < 0] = self._dist.zero_row
         return use
 
     def _rank(self, rows: np.ndarray, cells: np.ndarray,
@@ -126,6 +131,14 @@ class PIBTPolicy:
         assert self._dist is not None
         prefs = greedy_preferences(self._grid.neighbors, cells, self._dist, dist_rows,
                                    rng=self._rng)
+        waiting = np.flatnonzero(dist_rows == self._dist.zero_row)
+        if waiting.size:   # no row yet: Manhattan distance, below it the same noise
+            nxt = self._grid.neighbors[np.asarray(cells)[waiting]].astype(np.int64)
+            goal = np.asarray(goals, dtype=np.int64)[waiting, None]
+            width = self._grid.width
+            manhattan = (np.abs(nxt // width - goal // width)
+                         + np.abs(nxt % width - goal % width))
+            prefs[waiting] -= manhattan   # walls stay -inf
         return prefs, self._dist, dist_rows
 
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
@@ -151,3 +164,16 @@ class PIBTPolicy:
         row = {agent: i for i, agent in enumerate(agents)}
         return {agent: values[row[agent]] if agent in row else 0 for agent in observations}
 
+
+
+def _budget(fill_budget: Any) -> int | str | None:
+    """``fill_budget`` checked: ``"auto"``, None (``"all"``) or an int >= 1."""
+    if fill_budget is None or (isinstance(fill_budget, str) and fill_budget.lower() == "all"):
+        return None
+    if isinstance(fill_budget, str) and fill_budget.lower() == "auto":
+        return "auto"
+    if isinstance(fill_budget, bool) or not isinstance(fill_budget, (int, np.integer)) \
+            or int(fill_budget) < 1:
+        raise MapfEnvError(f"expected fill_budget 'auto', 'all' or an int >= 1, "
+                           f"found {fill_budget!r}")
+    return int(fill_budget)
