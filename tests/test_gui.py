@@ -254,6 +254,17 @@ def test_reset_and_clear_keep_or_drop_chart_lines(loaded):
     assert loaded.session.runs == [] and loaded.charts.main.series(0) == {}
 
 
+def test_named_specs_with_options_are_policies_not_model_files():
+    from mapf_env.gui.session import POLICY_CHOICES, Session
+
+    session = Session()
+    assert session.set_policy("Learned in LaCAM") == "Learned in LaCAM"
+    assert session.policy_spec == POLICY_CHOICES["Learned in LaCAM"] == "learned:shield=lacam"
+    assert session._model_policy is None  # rebuilt per run, like every named policy
+    session.set_policy("PIBT:lanes=2")
+    assert session.policy_spec == "pibt:lanes=2" and session._model_policy is None
+
+
 def test_stop_pauses_and_start_resumes(loaded):
     assert loaded.set_policy("random")
     assert loaded.start()

@@ -44,6 +44,7 @@ POLICY_CHOICES: dict[str, str] = {
     "PIBT": "pibt",
     "LaCAM": "lacam",
     "Learned (shielded)": "learned",
+    "Learned in LaCAM": "learned:shield=lacam",
     "Random": "random",
 }
 REPLAN_CHOICES: tuple[str, ...] = ("every_step", "on_deviation", "once")
@@ -180,12 +181,15 @@ class Session:
 
         key = POLICY_CHOICES.get(str(spec), str(spec)).strip()
         policy = make_policy(key, replan=self.replan, time_limit=self.time_limit)
-        named = key.lower() in policy_choices()
+        # A named spec may carry options ("learned:shield=lacam", "pibt:lanes=2"); an existing
+        # file is a model whatever its name.
+        name = key.split(":", 1)[0].lower()
+        named = name in policy_choices() and not Path(key).exists()
         # A model is loaded once and reused; named policies are rebuilt per run (fresh state,
         # the current replan mode and time limit).
         self._model_policy = None if named else policy
-        self.policy_spec = key.lower() if named else key
-        label = next((k for k, v in POLICY_CHOICES.items() if v == key.lower()), None)
+        self.policy_spec = (name + key[len(name):]) if named else key
+        label = next((k for k, v in POLICY_CHOICES.items() if v == self.policy_spec), None)
         self.policy_label = label or (key.upper() if named else Path(key).name)
         self.clear_history()
         return self.policy_label
