@@ -112,3 +112,40 @@ def test_updates_match_naive_bfs(height, width, seed, density, num_agents, budge
         assert budget is None or rows.filled <= budget
         assert np.all(slots[got] >= 0)
         _check(rows, passable, agents, goals[agents], slots)
+
+
+@settings(max_examples=15, deadline=None)
+@given(st.integers(1, 9), st.integers(1, 9), st.integers(0, 2**32 - 1), st.floats(0.0, 0.6),
+       st.integers(1, 3))
+def test_threaded_and_table_driven_fills_match_naive_bfs(height, width, seed, density, threads):
+    from mapf_env.core import distance
+    from mapf_env.core.distance import DistanceRows, grid_move_mask
+
+    rng = np.random.default_rng(seed)
+    passable = rng.random((height, width)) >= density
+    grid = GridMap.from_passable(passable)
+    assert grid_move_mask(grid.neighbors) is not None    # the package's grids: the grid kernel
+    sources = rng.integers(grid.num_cells, size=distance.THREAD_MIN_ROWS + 5).astype(np.int32)
+    expected = [_naive_bfs(passable, int(s)) for s in sources]
+    real = distance.fill_threads
+    try:
+        distance.fill_threads = lambda: threads        # type: ignore[assignment]
+        rows = DistanceRows(grid.neighbors, sources.size, sources, dtype=np.int32)
+    finally:
+        distance.fill_threads = real                   # type: ignore[assignment]
+    assert rows.table.tolist() == expected
+    table_driven = DistanceRows(grid.neighbors, sources.size, dtype=np.int32)
+    table_driven._grid = None                          # as for a table without the grid layout
+    table_driven.assign(sources)
+    assert table_driven.table.tolist() == expected
+
+
+def test_move_mask_rejects_other_layouts():
+    from mapf_env.core.distance import grid_move_mask
+
+    grid = GridMap.from_passable(HAND)
+    moves, width = grid_move_mask(grid.neighbors)   # type: ignore[misc]
+    assert width == 4 and moves[0] == 16 and moves[5] == 16 | 2 | 8   # (1,1): down, right
+    wrapped = grid.neighbors.copy()
+    wrapped[15, 4] = 12                              # (3,3) -> right wraps round to (3,0)
+    assert grid_move_mask(wrapped) is None

@@ -21,6 +21,9 @@ Two ways to hold many tables:
 
 from __future__ import annotations
 
+import os
+import threading
+
 import numba as nb
 import numpy as np
 
@@ -74,6 +77,92 @@ def bfs_fill_rows(neighbors: np.ndarray, sources: np.ndarray, rows: np.ndarray,
         _bfs_row(neighbors, sources[k], out[rows[k]], unreachable, queue)
 
 
+@nb.njit(cache=True, nogil=True)
+def bfs_fill_rows_grid(moves: np.ndarray, width: int, sources: np.ndarray, rows: np.ndarray,
+                       out: np.ndarray, unreachable: int, queue: np.ndarray) -> None:
+    """:func:`bfs_fill_rows` on a grid given by its move mask (:func:`grid_move_mask`): the
+    neighbour of ``cell`` is ``cell -/+ width`` or ``cell -/+ 1``, read from one byte per cell
+    instead of a 20-byte neighbour row (the same distances, about 30 % less time)."""
+    for k in range(sources.shape[0]):
+        row = out[rows[k]]
+        for i in range(row.shape[0]):
+            row[i] = unreachable
+        source = sources[k]
+        if (moves[source] & 16) == 0:   # a blocked source
+            continue
+        head = 0
+        tail = 1
+        row[source] = 0
+        queue[0] = source
+        while head < tail:
+            cell = queue[head]
+            head += 1
+            next_dist = row[cell] + 1
+            m = moves[cell]
+            if m & 1:
+                nxt = cell - width
+                if row[nxt] == unreachable:
+                    row[nxt] = next_dist
+                    queue[tail] = nxt
+                    tail += 1
+            if m & 2:
+                nxt = cell + width
+                if row[nxt] == unreachable:
+                    row[nxt] = next_dist
+                    queue[tail] = nxt
+                    tail += 1
+            if m & 4:
+                nxt = cell - 1
+                if row[nxt] == unreachable:
+                    row[nxt] = next_dist
+                    queue[tail] = nxt
+                    tail += 1
+            if m & 8:
+                nxt = cell + 1
+                if row[nxt] == unreachable:
+                    row[nxt] = next_dist
+                    queue[tail] = nxt
+                    tail += 1
+
+
+def grid_move_mask(neighbors: np.ndarray) -> tuple[np.ndarray, int] | None:
+    """``(moves, width)`` of a neighbour table in the grid layout (:data:`~mapf_env.types.MOVES`:
+    up = ``cell - width``, down = ``cell + width``, left/right = ``cell -/+ 1``): ``moves[cell]``
+    has bit ``a - 1`` set when move ``a`` (1-4) is allowed and bit 4 when the cell is free.
+    None when the table does not follow that layout (then the table-driven BFS is used)."""
+    nbr = np.asarray(neighbors)
+    if nbr.ndim != 2 or nbr.shape[1] != 5 or nbr.shape[0] >= np.iinfo(np.int32).max:
+        return None
+    cells = np.arange(nbr.shape[0], dtype=np.int64)
+    up = nbr[:, 1] >= 0
+    widths = np.unique(cells[up] - nbr[up, 1])
+    if widths.size > 1:
+        return None
+    width = int(widths[0]) if widths.size else nbr.shape[0] + 1
+    for a, delta in ((1, -width), (2, width), (3, -1), (4, 1)):
+        ok = nbr[:, a] >= 0
+        if not np.array_equal(nbr[ok, a], cells[ok] + delta):
+            return None
+    moves = (nbr[:, 0] >= 0).astype(np.uint8) << 4
+    for a in range(1, 5):
+        moves |= (nbr[:, a] >= 0).astype(np.uint8) << (a - 1)
+    return moves, width
+
+
+def fill_threads() -> int:
+    """Threads :class:`DistanceRows` fills a large batch of rows on: the CPUs this process may
+    run on, at most ``numba.config.NUMBA_NUM_THREADS`` (``NUMBA_NUM_THREADS=1``: one)."""
+    try:
+        cpus = len(os.sched_getaffinity(0))
+    except AttributeError:  # pragma: no cover - not Linux
+        cpus = os.cpu_count() or 1
+    return max(1, min(cpus, int(nb.config.NUMBA_NUM_THREADS)))
+
+
+#: Rows below which one batch is filled on one thread (a thread costs more than a few rows).
+THREAD_MIN_ROWS = 64
+
+
 def compact_distance_dtype(num_cells: int) -> np.dtype:
     """The narrowest row type of :class:`DistanceRows` for a grid of ``num_cells`` cells: every
     distance is below the number of cells, and the type's largest value is the sentinel."""
@@ -99,7 +188,7 @@ class DistanceRows:
     892 MB as int32), allocated once.
     """
 
-    __slots__ = ("neighbors", "table", "sources", "unreachable", "_queue")
+    __slots__ = ("neighbors", "table", "sources", "unreachable", "_queue", "_grid", "_queues")
 
     def __init__(self, neighbors: np.ndarray, num_rows: int, sources: np.ndarray | None = None,
                  *, dtype: np.dtype | type | None = None) -> None:
@@ -116,6 +205,8 @@ class DistanceRows:
         self.table = np.empty((int(num_rows), num_cells), dtype=dt)
         self.sources = np.full(int(num_rows), -1, dtype=np.int32)
         self._queue = np.empty(num_cells, dtype=np.int32)
+        self._grid = grid_move_mask(neighbors)
+        self._queues: list[np.ndarray] = [self._queue]
         if sources is not None:
             self.assign(sources)
 
@@ -141,10 +232,38 @@ class DistanceRows:
         changed = np.flatnonzero(self.sources[rows_arr] != sources)
         if changed.size:
             slots = rows_arr[changed]
-            bfs_fill_rows(self.neighbors, sources[changed], slots, self.table,
-                          self.unreachable, self._queue)
+            self._fill(sources[changed], slots)
             self.sources[slots] = sources[changed]
         return changed
+
+    def _fill(self, sources: np.ndarray, slots: np.ndarray) -> None:
+        """BFS rows ``slots[k]`` from ``sources[k]``: the grid kernel when the table has the grid
+        layout; a batch of :data:`THREAD_MIN_ROWS` or more split over :func:`fill_threads`
+        threads (the kernels release the GIL; each row is one BFS, so the result does not
+        depend on the split)."""
+        sources = np.ascontiguousarray(sources, dtype=np.int32)
+        slots = np.ascontiguousarray(slots, dtype=np.int64)
+        threads = min(fill_threads(), max(1, slots.shape[0] // (THREAD_MIN_ROWS // 2)))
+        if threads <= 1 or slots.shape[0] < THREAD_MIN_ROWS:
+            self._fill_part(sources, slots, self._queue)
+            return
+        while len(self._queues) < threads:
+            self._queues.append(np.empty_like(self._queue))
+        workers = [threading.Thread(target=self._fill_part,
+                                    args=(sources[t::threads], slots[t::threads], self._queues[t]))
+                   for t in range(1, threads)]
+        for w in workers:
+            w.start()
+        self._fill_part(sources[0::threads], slots[0::threads], self._queue)
+        for w in workers:
+            w.join()
+
+    def _fill_part(self, sources: np.ndarray, slots: np.ndarray, queue: np.ndarray) -> None:
+        if self._grid is not None:
+            bfs_fill_rows_grid(self._grid[0], self._grid[1], sources, slots, self.table,
+                               self.unreachable, queue)
+        else:
+            bfs_fill_rows(self.neighbors, sources, slots, self.table, self.unreachable, queue)
 
     def lookup(self, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """``table[rows, cells]`` as int64 with the sentinel mapped to ``UNREACHABLE``."""
@@ -230,8 +349,7 @@ class GoalRows(DistanceRows):
         self.filled = len(fill_slots)
         if fill_slots:
             slots = np.asarray(fill_slots, dtype=np.int64)
-            bfs_fill_rows(self.neighbors, self.sources[slots], slots, self.table,
-                          self.unreachable, self._queue)
+            self._fill(self.sources[slots], slots)
         return self.agent_row[agents].copy(), np.asarray(got, dtype=np.int64)
 
     def _release(self, slot: int) -> None:
