@@ -9,7 +9,14 @@ and 90th percentiles over the steps. Pin it to one core with ``taskset -c 0``. T
 is the thread's CPU time (``time.thread_time``) of the same ``act`` calls: on a machine shared
 with other jobs the wall-clock p90 measures preemption, the CPU time what one core spends.
 
+The warm-up (numba compilation, caches) runs on a separate 20-agent episode, so the first timed
+step is the policy's real first step: distance rows and, with guide paths
+(``--learned learned:guide=true``), the guide-path planning. ``first step`` and ``max`` report
+it; the medians and p90s are over all timed steps.
+
     taskset -c 0 python benchmarks/learned_decision_time.py --agents 100,300,450
+    taskset -c 0 python benchmarks/learned_decision_time.py --learned learned:guide=true \
+        --pibt pibt:guide=true
 """
 
 from __future__ import annotations
@@ -29,19 +36,28 @@ def main() -> int:
     p.add_argument("--agents", default="100,300,450")
     p.add_argument("--steps", type=int, default=60)
     p.add_argument("--pbs-limit", type=float, default=30.0)
+    p.add_argument("--learned", default="learned", help="the shielded policy's spec")
+    p.add_argument("--pibt", default="pibt", help="the PIBT baseline's spec")
     args = p.parse_args()
-    print("| N | learned+shield ms (median / p90) | its CPU ms (median / p90) | of which scores "
-          "| of which shield | PIBT ms (median / p90) | PBS first call s |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
+    print(f"{args.learned} against {args.pibt}\n")
+    print(f"| N | {args.learned} ms (median / p90) | its CPU ms (median / p90) | of which scores "
+          f"| of which shield | first step / max ms | {args.pibt} ms (median / p90) "
+          "| its first step / max ms | PBS first call s |")
+    print("|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in (int(x) for x in args.agents.split(",")):
         scen = "warehouse-10-20-10-2-1-even-1"
         env = mapf_env.parallel_env("warehouse-10-20-10-2-1", scen, num_agents=n,
                                     max_cycles=512, observations=False)
-        learned, pibt = make_policy("learned", seed=0), make_policy("pibt", seed=0)
+        learned, pibt = make_policy(args.learned, seed=0), make_policy(args.pibt, seed=0)
+        warm = mapf_env.parallel_env("warehouse-10-20-10-2-1", scen, num_agents=20,
+                                     max_cycles=4, observations=False)
+        warm.reset(seed=0)
+        for pol in (learned, pibt):   # warm-up (numba, caches) on another episode
+            pol.reset(warm, seed=0)
+            pol.act(warm, {a: None for a in warm.agents})
         env.reset(seed=0)
         for pol in (learned, pibt):
             pol.reset(env, seed=0)
-            pol.act(env, {a: None for a in env.agents})  # warm-up (numba, caches)
         total, cpu, scores, shield, greedy = [], [], [], [], []
         for _ in range(args.steps):
             obs = {a: None for a in env.agents}
@@ -67,8 +83,11 @@ def main() -> int:
         def q(x):
             x = 1e3 * np.asarray(x)
             return f"{np.median(x):.2f} / {np.percentile(x, 90):.2f}"
-        print(f"| {n} | {q(total)} | {q(cpu)} | {q(scores)} | {q(shield)} | {q(greedy)} | "
-              f"{pbs_s:.2f} ({res.status}) |", flush=True)
+
+        def first(x):
+            return f"{1e3 * x[0]:.1f} / {1e3 * max(x):.1f}"
+        print(f"| {n} | {q(total)} | {q(cpu)} | {q(scores)} | {q(shield)} | {first(total)} | "
+              f"{q(greedy)} | {first(greedy)} | {pbs_s:.2f} ({res.status}) |", flush=True)
     return 0
 
 

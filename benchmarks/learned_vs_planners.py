@@ -22,6 +22,14 @@ guidance help LaCAM's search?).
 
     python benchmarks/learned_vs_planners.py warehouse --agents 100,300,450 --out runs/compare
     python benchmarks/learned_vs_planners.py pogema --agents 32,64,96,128,160,192 --out runs/compare
+
+``--lacam3 BINARY`` (warehouse, first-N only) adds the authors' C++ lacam3 as the pseudo-policy
+``lacam3``: its first solution (``--no-star``, seeded with each seed, the same time limit), run
+on the same scenario file and agent count, and a ``soc/lacam3`` column (mean ratio on episodes
+both solved). lacam3 counts only its own planning time (``comp_time``) as the max step.
+
+    python benchmarks/learned_vs_planners.py warehouse --agents 100,300,450 \
+        --policies lacam3,learned --lacam3 /work/ext/lacam3/build/main --out runs/compare
 """
 
 from __future__ import annotations
@@ -77,6 +85,23 @@ FIELDS = ["suite", "policy", "agents", "instance", "seed", "success", "isr", "so
           "steps", "mean_ms", "max_ms", "aborted", "wall_s", "plans", "first_soc"]
 
 
+def run_lacam3_row(args, n: int, label: str, seed: int) -> dict:
+    """The ``lacam3`` pseudo-policy's row: lacam3 --no-star on the scenario file itself."""
+    from lacam import run_lacam3   # benchmarks/lacam.py (this folder is on sys.path)
+
+    data = Path(os.environ.get("MAPF_ENV_DATA", Path(__file__).resolve().parents[1] / ".." /
+                               "shared" / "movingai"))
+    res = run_lacam3(args.lacam3, data / "maps" / "warehouse-10-20-10-2-1.map",
+                     data / "scen-even" / f"{label}.scen", n, args.time_limit, seed, star=False)
+    ok = int(res.get("solved", 0)) == 1
+    ms = float(res.get("comp_time", 0))
+    return {"suite": "warehouse", "policy": "lacam3", "agents": n, "instance": label,
+            "seed": seed, "success": int(ok), "isr": 1.0 if ok else 0.0,
+            "soc": res.get("soc", 0) if ok else 0, "lb": res.get("soc_lb", 0),
+            "steps": 0, "mean_ms": ms, "max_ms": ms, "aborted": not ok,
+            "wall_s": res["wall"], "plans": 1, "first_soc": res.get("soc", "") if ok else ""}
+
+
 def warehouse_cells(args):
     for n in args.agents:
         for f in args.files:
@@ -126,6 +151,8 @@ def warm_up(policies: list[str], time_limit: float) -> None:
     """Untimed: numba compiles or loads its caches for every policy (a first call would
     otherwise count seconds of compilation as decision time and may hit the time limit)."""
     for spec in policies:
+        if spec == "lacam3":
+            continue
         for n in (8, 40):
             env = mapf_env.parallel_env("warehouse-10-20-10-2-1", None, num_agents=n,
                                         max_cycles=16)
@@ -160,6 +187,21 @@ def run(args) -> list[dict]:
             for seed in seeds:
                 key = (spec, n, name, seed)
                 if key in done:
+                    continue
+                if spec == "lacam3":
+                    if args.suite != "warehouse" or args.selection != "first-n" \
+                            or not args.lacam3:
+                        raise SystemExit("lacam3 needs --lacam3 BINARY, warehouse, first-n")
+                    try:
+                        make_env()   # the same skip as the other policies' (too few rows)
+                    except ScenarioError:
+                        break
+                    row = run_lacam3_row(args, n, name, seed)
+                    rows.append(row)
+                    writer.writerow(row)
+                    fh.flush()
+                    print(f"lacam3 N={n:4d} {name:28s} seed={seed} success={row['success']} "
+                          f"soc={row['soc']}", flush=True)
                     continue
                 if spec.split(":")[0] in DETERMINISTIC and seed != seeds[0]:
                     continue  # counted for every seed below
@@ -215,11 +257,16 @@ def summarise(rows: list[dict]) -> tuple[str, dict]:
                 for r in rows if r["policy"] == policy and int(r["success"])}
 
     refs = {"pbs": ref("pbs"), "lacam": ref("lacam"), "pibt": ref("pibt")}
+    with_lacam3 = any(r["policy"] == "lacam3" for r in rows)
+    if with_lacam3:
+        refs["lacam3"] = ref("lacam3")
     first_ref = {(int(r["agents"]), r["instance"], int(r["seed"])): float(r["first_soc"])
                  for r in rows if r["policy"] == "lacam" and r.get("first_soc")}
+    extra = " soc/lacam3 |" if with_lacam3 else ""
     lines = ["| policy | N | episodes | success | ISR | soc/lb | soc/PBS | soc/LaCAM | soc/PIBT "
-             "| first/LaCAM first | mean ms/step | max ms/step |",
-             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             f"|{extra} first/LaCAM first | mean ms/step | max ms/step |",
+             "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"
+             + ("---:|" if with_lacam3 else "")]
     table = {}
     order = {p: k for k, p in enumerate(dict.fromkeys(r["policy"] for r in rows))}
     for (policy, n), rs in sorted(groups.items(), key=lambda x: (x[0][1], order[x[0][0]])):
@@ -247,7 +294,9 @@ def summarise(rows: list[dict]) -> tuple[str, dict]:
             return "-" if v[1] == 0 else f"{v[0]:.3f} ({v[1]})"
         lines.append(f"| {policy} | {n} | {len(rs)} | {success:.0%} ({len(ok)}) | {isr:.3f} | "
                      f"{soc_lb:.3f} | {fmt(ratio['pbs'])} | {fmt(ratio['lacam'])} | "
-                     f"{fmt(ratio['pibt'])} | {fmt(ratio['first'])} | {mean_ms:.2f} | "
+                     f"{fmt(ratio['pibt'])} | "
+                     + (f"{fmt(ratio['lacam3'])} | " if with_lacam3 else "")
+                     + f"{fmt(ratio['first'])} | {mean_ms:.2f} | "
                      f"{max_ms:.1f} |")
     return "\n".join(lines), table
 
@@ -310,6 +359,8 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--resume", action="store_true", help="keep the rows of an existing CSV")
     p.add_argument("--table-only", action="store_true", help="summarise the CSV, run nothing")
     p.add_argument("--out", default="runs/compare")
+    p.add_argument("--lacam3", default=None, metavar="BINARY",
+                   help="lacam3's 'main': adds the pseudo-policy lacam3 (module docstring)")
     args = p.parse_args(argv)
     args.policies = args.policies.split(",")
     if args.agents is None:

@@ -8,6 +8,8 @@
   one PIBT step per env step with priorities kept across steps (``ExpertPolicy("pibt")`` would
   rerun a whole PIBT plan every step); ``"pibt:lanes=2"`` ->
   :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way corridor costs);
+  ``"pibt:guide=true"`` (option ``guide_margin``) ->
+  :class:`~mapf_env.policies.guide.GuidePIBTPolicy` (lacam3's guide paths, preferred first);
 * ``"learned"`` -> the bundled learned model run through the collision shield
   (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"``
@@ -77,12 +79,23 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         from mapf_env.policies.pibt import PIBTPolicy
 
         unknown = sorted(set(options) | set(planner_options))
-        unknown = [k for k in unknown if k not in ("swap", "fill_budget", "lanes")]
+        known = ("swap", "fill_budget", "lanes", "guide", "guide_margin")
+        unknown = [k for k in unknown if k not in known]
         if unknown:
-            raise MapfEnvError(f"expected options of policy 'pibt' among ['fill_budget', "
-                               f"'lanes', 'swap'], found {unknown}")
+            raise MapfEnvError(f"expected options of policy 'pibt' among {sorted(known)}, "
+                               f"found {unknown}")
         merged = {**planner_options, **options}
         budget = merged.get("fill_budget")
+        if merged.get("guide", False) is True:
+            from mapf_env.policies.guide import GuidePIBTPolicy
+
+            if budget is not None or "lanes" in merged:
+                raise MapfEnvError("expected 'guide' without 'lanes' or 'fill_budget' for "
+                                   "policy 'pibt'")
+            return GuidePIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
+                                   name=str(spec), margin=int(merged.get("guide_margin", 10)))
+        if merged.get("guide", False) is not False or "guide_margin" in merged:
+            raise MapfEnvError(f"expected pibt:guide=true with guide_margin, found {spec!r}")
         if "lanes" in merged:
             from mapf_env.policies.lanes import LanePIBTPolicy
 

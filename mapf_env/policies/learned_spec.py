@@ -19,7 +19,7 @@ __all__ = ["LEARNED_OPTIONS", "make_learned"]
 #: Options of the ``learned`` spec (``make_policy("learned:shield=none:temperature=0.5")``).
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
                    "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
-                   "revisit")
+                   "revisit", "guide", "guide_weight", "guide_margin")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None,
@@ -32,7 +32,9 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     ``time_limit`` as further options), ``swap`` (the swap operation, default true),
     ``heuristic_weight`` and ``fallback_after`` (the shield's distance term and stall
     fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
-    default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding).
+    default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding),
+    ``guide``, ``guide_weight`` and ``guide_margin`` (the shield's guide paths,
+    :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry, else off).
     """
     unknown = sorted(set(options) - set(LEARNED_OPTIONS))
     if unknown:
@@ -62,7 +64,13 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     weight = options.get("heuristic_weight", shipped.get("heuristic_weight", 0.0))
     fallback = options.get("fallback_after", shipped.get("fallback_after", 0))
     team = options.get("team_fallback_after", shipped.get("team_fallback_after", 0))
+    guide = options.get("guide", shipped.get("guide", False))
+    if not isinstance(guide, bool):
+        raise MapfEnvError(f"expected learned:guide=true or false, found {guide!r}")
+    guide_weight = float(options.get("guide_weight", shipped.get("guide_weight", "inf")))
+    margin = int(options.get("guide_margin", shipped.get("guide_margin", 10)))
     swap = bool(options.get("swap", True))
     return ShieldedPolicy(policy, swap=swap, heuristic_weight=float(weight),
                           fallback_after=int(fallback), team_fallback_after=int(team),
+                          guide=guide, guide_weight=guide_weight, guide_margin=margin,
                           name=name if swap else "learned:swap=false")

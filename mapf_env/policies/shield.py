@@ -27,6 +27,12 @@ kernel of :mod:`mapf_env.planners.pibt`:
   has waited longest away from its goal decides first; when its chosen cell holds an agent
   that has not decided yet, that agent inherits the priority and moves away first, or the
   first one backtracks to its next preference.
+* **Guide paths** (``guide=True``; default off): every agent gets a guide path (lacam3's
+  "scatter", :mod:`mapf_env.policies.guide`) at the first step and whenever its goal changes;
+  an agent standing on its guide path has its guide move raised after all of the above (the
+  distance term and both fallbacks): to the top with ``guide_weight = inf`` (default), by
+  ``guide_weight`` otherwise. Off the path the ranking is unchanged, so the fallbacks act on
+  the agents off their paths.
 * **Swap** (``swap=True``, default): lacam3's swap operation for head-on meetings in one-cell
   corridors (the kernel's docstring); it reads the agents' distances to their goals, which the
   shield keeps one BFS row per agent (refilled when a goal changes).
@@ -53,6 +59,7 @@ from mapf_env.planners.pibt import (
     update_priorities,
 )
 from mapf_env.policies.base import instance_agents, needs_observations, reset_policy
+from mapf_env.policies.guide import GuidePaths, apply_guide
 
 
 @runtime_checkable
@@ -103,17 +110,25 @@ class ShieldedPolicy:
         team_fallback_after: with ``K > 0``, when the team's summed distance to go has not
             reached a new minimum for ``K`` steps, the agents off their goals in that time
             rank by distance until their goals change (default 0: never).
+        guide: guide paths (module docstring; default False).
+        guide_weight: how much an agent's guide move is raised (default inf: to the top).
+        guide_margin: guide paths are at most this much longer than shortest (default 10).
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
     def __init__(self, scorer: Any, *, swap: bool = True, heuristic_weight: float = 0.0,
                  fallback_after: int = 0, team_fallback_after: int = 0,
-                 name: str | None = None) -> None:
+                 guide: bool = False, guide_weight: float = float("inf"),
+                 guide_margin: int = 10, name: str | None = None) -> None:
         self.scorer = scorer
         self.swap = bool(swap)
         self.heuristic_weight = float(heuristic_weight)
         self.fallback_after = int(fallback_after)
         self.team_fallback_after = int(team_fallback_after)
+        self.guide = bool(guide)
+        self.guide_weight = float(guide_weight)
+        self.guide_margin = int(guide_margin)
+        self.guide_paths: GuidePaths | None = None
         base_name = str(getattr(scorer, "name", "policy"))
         self.name = name or f"{base_name.split(':')[0]}+shield" + ("" if swap else ":swap=false")
         self.needs_observations = needs_observations(scorer)
@@ -123,6 +138,7 @@ class ShieldedPolicy:
         self._index: dict[str, int] = {}
         self._scratch: PIBTScratch | None = None
         self._rng = np.random.default_rng()
+        self._seed: int | None = None
 
     @property
     def obs_radius(self) -> int:
@@ -131,6 +147,7 @@ class ShieldedPolicy:
     def reset(self, env: Any, seed: int | None = None) -> None:
         reset_policy(self.scorer, env, seed)
         self._rng = np.random.default_rng(seed)
+        self._seed = seed
         self._grid = None
 
     def _setup(self, env: Any, grid: Any) -> None:
@@ -149,6 +166,8 @@ class ShieldedPolicy:
         self._strayed = np.zeros(n, dtype=bool)
         self._team_best = np.iinfo(np.int64).max
         self._team_stalled = 0
+        self.guide_paths = (GuidePaths(n, grid.num_cells, margin=self.guide_margin,
+                                       seed=self._seed) if self.guide else None)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
         changed = np.flatnonzero(self._goals[rows] != goals).tolist()
@@ -239,6 +258,16 @@ class ShieldedPolicy:
             scores[stuck] = greedy + 0.5 * np.where(
                 finite, (own - own.max(axis=1, keepdims=True)) / (span + 1e-9) + 1.0, 0.0) \
                 + 0.5 * self._rng.random(greedy.shape)
+        guide_s = 0.0
+        if self.guide_paths is not None:
+            self.guide_paths.update(neighbors, self._dist, rows, cells, instance.goals)
+            guide_s = self.guide_paths.last_plan_s
+            # for every agent on its path, fallen back or not: with the fallen-back agents
+            # ranking by distance instead, soc/lb rose from 1.120 / 1.207 to 1.180 / 1.282 at
+            # N = 300 / 450 on validation (guide detours stall the distance sums the
+            # fallbacks watch, so they hold most agents); docs/rl.md
+            apply_guide(scores, self.guide_paths.moves(neighbors, rows, cells),
+                        self.guide_weight)
         priorities = self._priorities[rows]
         update_priorities(priorities, cells == instance.goals)
         self._priorities[rows] = priorities
@@ -248,7 +277,7 @@ class ShieldedPolicy:
                            goal_dist=self._dist, dist_row=rows, scratch=self._scratch)
         values = moves_to_actions(neighbors, cells, nxt).tolist()
         t2 = time.perf_counter()
-        self.last_timing = {"scores_s": t1 - t0, "shield_s": t2 - t1}
+        self.last_timing = {"scores_s": t1 - t0, "shield_s": t2 - t1, "guide_s": guide_s}
         if list(observations) == agents:
             return dict(zip(agents, values, strict=True))
         row = {agent: i for i, agent in enumerate(agents)}

@@ -1,0 +1,199 @@
+"""Guide paths for one-step policies: lacam3's "scatter" (SUO) outside LaCAM's search.
+
+LaCAM's PIBT prefers, for an agent standing on its guide path, the next cell of that path
+(:class:`mapf_env.planners.scatter.Scatter`). That took LaCAM's first-solution soc/lb on
+warehouse-10-20-10-2-1 from about 1.34 to 1.0 at 100 agents (docs/rl.md). This module gives
+the same guidance to the policies that run PIBT one step at a time: ``pibt:guide=true``
+(:class:`GuidePIBTPolicy`) and the learned policy's shield (``learned:guide=true``,
+:class:`~mapf_env.policies.shield.ShieldedPolicy`'s ``guide`` option).
+
+Rules (pinned by ``tests/test_guide.py``):
+
+* **When paths are planned.** :meth:`GuidePaths.update` plans a guide path for every agent whose
+  goal differs from the goal its path was planned for (all agents at the first step), from the
+  agent's *current* cell, with one :class:`Scatter` over exactly those agents (margin, passes and
+  the 5 % gain rule as LaCAM's; the planning order is drawn from the policy's seeded rng).
+  In one-shot MAPF that is one call at the first step, for all agents together, as in LaCAM. In
+  lifelong runs the agents whose goals change at the same step are planned together, against
+  each other only: the other agents' remaining guide paths are not counted as collisions.
+* **The guide move.** An agent whose current cell lies on its guide path and is not the path's
+  last cell has one guide move: the action to the next cell of the path. Off the path, or at its
+  end, it has none (its preferences are unchanged). An agent pushed off its path and back onto
+  any of its cells resumes from there (a guide path never visits a cell twice).
+* **Combining** (:func:`apply_guide`): with ``weight = inf`` (the default) the guide move ranks
+  first and every other move keeps its order, which is what ``Scatter.apply`` does inside
+  LaCAM's PIBT. With a finite ``weight`` the guide move's score is raised by ``weight``; on
+  log-probabilities plus ``-w * distance`` (the shield's ranking), the model can then still
+  prefer another move when it is confident enough.
+
+Guide paths are guidance only: every joint move is still PIBT's, free of conflicts whatever the
+paths are. The planning time falls into the step that plans (the first step of an episode).
+"""
+
+from __future__ import annotations
+
+import time
+from typing import Any
+
+import numpy as np
+
+from mapf_env.errors import MapfEnvError
+from mapf_env.planners.base import Deadline
+from mapf_env.planners.scatter import Scatter
+from mapf_env.policies.pibt import PIBTPolicy
+
+__all__ = ["GuidePIBTPolicy", "GuidePaths", "apply_guide"]
+
+
+class GuidePaths:
+    """Each agent's guide path as a lookup ``(agent row, cell) -> next cell`` (module docstring).
+
+    Args:
+        num_rows: agent rows (the policy's agent index).
+        num_cells: cells of the grid.
+        margin: guide paths are at most this much longer than shortest (lacam3: 10).
+        max_passes: Scatter's passes at most (default 10; lacam3 repeats while the collision
+            count falls, which takes 3-6 passes on warehouse-10-20-10-2-1; the bound also
+            keeps a pass count that stops falling from repeating, see docs/rl.md).
+        seed: the planning order's randomness (its own stream, so that the guide leaves the
+            policy's tie-breaking noise as it was).
+        time_limit: seconds one :meth:`update` may spend planning (None: no limit); when it
+            runs out the agents not yet planned have no guide path until their goal changes.
+    """
+
+    def __init__(self, num_rows: int, num_cells: int, *, margin: int = 10,
+                 max_passes: int = 10, seed: int | None = None,
+                 time_limit: float | None = None) -> None:
+        if int(margin) < 0:
+            raise MapfEnvError(f"expected a guide margin >= 0, found {margin!r}")
+        self.num_cells = int(num_cells)
+        self.margin = int(margin)
+        if int(max_passes) < 1:
+            raise MapfEnvError(f"expected guide max_passes >= 1, found {max_passes!r}")
+        self.max_passes = int(max_passes)
+        self.time_limit = time_limit
+        self.rng = np.random.default_rng(seed)
+        self.goals = np.full(int(num_rows), -1, dtype=np.int64)
+        self.keys = np.zeros(0, dtype=np.int64)   # sorted row * cells + cell
+        self.vals = np.zeros(0, dtype=np.int32)   # the next cell on that row's path
+        self.last_plan_s = 0.0
+        self.planned = 0
+
+    def update(self, neighbors: np.ndarray, dist: Any, rows: np.ndarray, cells: np.ndarray,
+               goals: np.ndarray, dist_rows: np.ndarray | None = None) -> int:
+        """Plan new guide paths for the agents among ``rows`` whose goal changed (module
+        docstring); ``dist[dist_rows[k]]`` is agent ``k``'s distance row (``dist_rows``
+        default ``rows``). Returns how many agents were planned."""
+        rows = np.asarray(rows, dtype=np.int64)
+        goals = np.asarray(goals, dtype=np.int64)
+        changed = np.flatnonzero(self.goals[rows] != goals)
+        self.last_plan_s = 0.0
+        if changed.size == 0:
+            return 0
+        start = time.perf_counter()
+        deadline = None if self.time_limit is None else Deadline(self.time_limit)
+        who = rows[changed]
+        src = np.asarray(dist_rows if dist_rows is not None else rows, dtype=np.int64)[changed]
+        table = dist if isinstance(dist, np.ndarray) else dist.table
+        at = np.ascontiguousarray(cells[changed], dtype=np.int32)
+        scatter = Scatter(neighbors, np.ascontiguousarray(table[src]), at,
+                          np.ascontiguousarray(goals[changed], dtype=np.int32),
+                          margin=self.margin, rng=self.rng, deadline=deadline,
+                          max_passes=self.max_passes)
+        new_keys, new_vals = _read_paths(scatter, neighbors, who, at, self.num_cells)
+        keep = ~np.isin(self.keys // self.num_cells, who)
+        keys = np.concatenate([self.keys[keep], new_keys])
+        vals = np.concatenate([self.vals[keep], new_vals])
+        order = np.argsort(keys, kind="stable")
+        self.keys, self.vals = keys[order], vals[order]
+        self.goals[who] = goals[changed]
+        self.planned += int(changed.size)
+        self.last_plan_s = time.perf_counter() - start
+        return int(changed.size)
+
+    def next_cells(self, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """``(B,)`` int64: the next guide cell of each agent, -1 where it has none."""
+        key = np.asarray(rows, dtype=np.int64) * self.num_cells + np.asarray(cells, np.int64)
+        out = np.full(key.shape[0], -1, dtype=np.int64)
+        if self.keys.size == 0:
+            return out
+        at = np.minimum(np.searchsorted(self.keys, key), self.keys.size - 1)
+        hit = self.keys[at] == key
+        out[hit] = self.vals[at[hit]]
+        return out
+
+    def moves(self, neighbors: np.ndarray, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        """``(B,)`` int64: each agent's guide move (action 1-4), -1 where it has none."""
+        nxt = self.next_cells(rows, cells)
+        table = neighbors[np.asarray(cells, dtype=np.int64)]
+        match = (table == nxt[:, None]) & (nxt[:, None] >= 0)
+        match[:, 0] = False
+        return np.where(match.any(axis=1), match.argmax(axis=1), -1)
+
+
+def _read_paths(scatter: Scatter, neighbors: np.ndarray, who: np.ndarray, cells: np.ndarray,
+                num_cells: int) -> tuple[np.ndarray, np.ndarray]:
+    """The ``(row * cells + cell, next cell)`` pairs of the paths ``scatter`` planned, read
+    through its public ``apply``: every agent walks its path from its start, one call a step
+    (an agent at its path's end, or without a path, has no next cell and stops)."""
+    keys, vals = [], []
+    at = cells.astype(np.int32).copy()
+    buf = np.zeros((at.shape[0], neighbors.shape[1]), dtype=np.float64)
+    index = np.arange(at.shape[0])
+    for _ in range(num_cells):   # a guide path never repeats a cell
+        buf.fill(0.0)
+        scatter.apply(at, neighbors, buf, bonus=1.0)
+        step = buf.argmax(axis=1)
+        has = np.flatnonzero(buf[index, step] > 0)
+        if has.size == 0:
+            break
+        dst = neighbors[at[has], step[has]]
+        keys.append(who[has] * np.int64(num_cells) + at[has])
+        vals.append(dst.astype(np.int32))
+        at[has] = dst
+    if not keys:
+        return np.zeros(0, dtype=np.int64), np.zeros(0, dtype=np.int32)
+    return np.concatenate(keys), np.concatenate(vals)
+
+
+def apply_guide(scores: np.ndarray, moves: np.ndarray, weight: float = float("inf")) -> None:
+    """Raise each agent's guide move in ``scores`` (``(B, 5)``, higher first) in place: to the
+    top (``weight = inf``) or by ``weight``; rows with ``moves < 0`` stay as they are."""
+    on = np.flatnonzero(moves >= 0)
+    if on.size == 0:
+        return
+    a = moves[on]
+    if np.isinf(weight):
+        finite = np.where(np.isfinite(scores[on]), scores[on], -np.inf)
+        scores[on, a] = finite.max(axis=1) + 1.0
+    else:
+        scores[on, a] += float(weight)
+
+
+class GuidePIBTPolicy(PIBTPolicy):
+    """PIBT with guide paths (``make_policy("pibt:guide=true")``): distance-greedy preferences
+    with each agent's guide move first (module docstring), which is the configuration generator
+    of LaCAM's first PIBT rollout run one step at a time."""
+
+    def __init__(self, *, swap: bool = True, seed: int | None = None, name: str | None = None,
+                 margin: int = 10) -> None:
+        super().__init__(swap=swap, seed=seed, name=name or "pibt:guide=true")
+        self.margin = int(margin)
+        self._guide_seed = seed
+        self.guide: GuidePaths | None = None
+
+    def reset(self, env: Any, seed: int | None = None) -> None:
+        super().reset(env, seed)
+        self._guide_seed = self.seed if self.seed is not None else seed
+        self.guide = None
+
+    def _rank(self, rows: np.ndarray, cells: np.ndarray,
+              goals: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
+        prefs, dist, dist_rows = super()._rank(rows, cells, goals)
+        neighbors = self._grid.neighbors
+        if self.guide is None:
+            self.guide = GuidePaths(len(self._agents), neighbors.shape[0], margin=self.margin,
+                                    seed=self._guide_seed)
+        self.guide.update(neighbors, dist, rows, cells, goals, dist_rows=dist_rows)
+        apply_guide(prefs, self.guide.moves(neighbors, rows, cells))
+        return prefs, dist, dist_rows
