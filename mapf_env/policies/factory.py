@@ -85,11 +85,11 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             raise MapfEnvError(f"expected options of policy 'pibt' among {sorted(known)}, "
                                f"found {unknown}")
         merged = {**planner_options, **options}
-        budget = merged.get("fill_budget")
+        budget = merged.get("fill_budget", "auto")
         if merged.get("guide", False) is True:
             from mapf_env.policies.guide import GuidePIBTPolicy
 
-            if budget is not None or "lanes" in merged:
+            if "fill_budget" in merged or "lanes" in merged:
                 raise MapfEnvError("expected 'guide' without 'lanes' or 'fill_budget' for "
                                    "policy 'pibt'")
             return GuidePIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
@@ -99,14 +99,14 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         if "lanes" in merged:
             from mapf_env.policies.lanes import LanePIBTPolicy
 
-            if budget is not None:
+            if "fill_budget" in merged:
                 raise MapfEnvError("expected either 'lanes' or 'fill_budget' for policy 'pibt', "
                                    "found both")
             return LanePIBTPolicy(penalty=merged["lanes"], swap=bool(merged.get("swap", True)),
                                   seed=seed, name=str(spec))
         return PIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
                           name=str(spec) if options else None,
-                          fill_budget=None if budget is None else int(budget))
+                          fill_budget=budget)
     if name == "learned":
         from mapf_env.policies.learned_spec import make_learned
 

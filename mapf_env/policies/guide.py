@@ -194,6 +194,10 @@ class GuidePIBTPolicy(PIBTPolicy):
         if self.guide is None:
             self.guide = GuidePaths(len(self._agents), neighbors.shape[0], margin=self.margin,
                                     seed=self._guide_seed)
-        self.guide.update(neighbors, dist, rows, cells, goals, dist_rows=dist_rows)
+        # an agent still waiting for its distance row (PIBTPolicy's fill budget: the zero row)
+        # is planned at the first step that has its row
+        ready = np.flatnonzero(dist_rows != getattr(dist, "zero_row", -1))
+        self.guide.update(neighbors, dist, rows[ready], cells[ready], goals[ready],
+                          dist_rows=dist_rows[ready])
         apply_guide(prefs, self.guide.moves(neighbors, rows, cells))
         return prefs, dist, dist_rows
