@@ -87,7 +87,7 @@ FIELDS = ["suite", "policy", "agents", "instance", "seed", "success", "isr", "so
 
 def run_lacam3_row(args, n: int, label: str, seed: int) -> dict:
     """The ``lacam3`` pseudo-policy's row: lacam3 --no-star on the scenario file itself."""
-    from lacam import run_lacam3   # benchmarks/lacam.py (this folder is on sys.path)
+    from lacam import run_lacam3  # benchmarks/lacam.py (this folder is on sys.path)
 
     data = Path(os.environ.get("MAPF_ENV_DATA", Path(__file__).resolve().parents[1] / ".." /
                                "shared" / "movingai"))
