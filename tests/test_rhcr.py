@@ -168,3 +168,57 @@ def test_fallback_with_lanes():
     rec = run_episode(env, policy, seed=1)
     assert rec.planner_failures > 0 and policy.fallback_steps_taken > 0
     assert sum(s.collisions for s in rec.steps) == 0
+
+
+class _SeqRecorder(RHCRPolicy):
+    """RHCRPolicy that keeps each new plan, its step and its longest goal sequence."""
+
+    def __init__(self, **kw):
+        super().__init__(**kw)
+        self.plans = []
+        self.longest = 0
+
+    def _call_sequences(self, instance, agents, info, sequences, ends):
+        self.longest = max(self.longest, max(len(s) for s in sequences))
+        super()._call_sequences(instance, agents, info, sequences, ends)
+
+    def act(self, env, observations):
+        actions = super().act(env, observations)
+        if self.last_info.plan_source == "new":
+            self.plans.append((env.unwrapped.num_steps, self._plan.padded(0)))
+        return actions
+
+
+@pytest.mark.parametrize("plan_lanes", [None, 2])
+def test_upcoming_goals__plans_through_them_and_the_env_executes_them(plan_lanes):
+    from mapf_env.envs.tasks import generate_tasks
+
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    tasks = generate_tasks(grid, 12, 40, source="warehouse", seed=2)
+    env = mapf_env.parallel_env(grid, None, tasks=tasks, task_mode="lifelong", max_cycles=60)
+    policy = _SeqRecorder(window=6, period=3, lookahead=8, plan_lanes=plan_lanes)
+    trail = []
+    rec = run_episode(env, policy, seed=2,
+                      on_step=lambda e, s: trail.append(e.unwrapped.positions))
+    assert rec.planner_failures == 0 and sum(s.collisions for s in rec.steps) == 0
+    assert policy.longest >= 2 and sum(rec.goals_reached) > 0   # several goals per plan
+    for t0, plan in policy.plans:
+        for k in range(1, 4):
+            if t0 + k - 1 < len(trail):
+                assert trail[t0 + k - 1].tolist() == plan[:, min(k, plan.shape[1] - 1)].tolist()
+    # current goals only: the plans end at the current goals
+    alone = _SeqRecorder(window=6, period=3, lookahead=0)
+    run_episode(env, alone, seed=2)
+    assert alone.longest == 0 and alone.plans
+
+
+def test_upcoming_goals__repaired_plans_stay_conflict_free():
+    from mapf_env.envs.tasks import generate_tasks
+
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    tasks = generate_tasks(grid, 12, 40, source="warehouse", seed=5)
+    env = mapf_env.parallel_env(grid, None, tasks=tasks, task_mode="lifelong", max_cycles=80)
+    policy = _Checked(window=5, period=5, lookahead=1)   # short sequences: repairs happen
+    rec = run_episode(env, policy, seed=5)
+    assert policy.repairs > 0 and rec.planner_failures == 0
+    assert sum(s.collisions for s in rec.steps) == 0

@@ -50,6 +50,7 @@ from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, Status
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, ROLE_SOFT, PathTable
 from mapf_env.planners.sipp import SIPP, SippResult
+from mapf_env.planners.sipp_chain import ChainSIPP
 
 __all__ = ["PBS"]
 
@@ -101,6 +102,13 @@ class PBS:
         if not time_limit > 0:
             raise PlannerError(f"expected time_limit > 0 seconds, found {time_limit}")
         return _Search(self, instance, Deadline(time_limit)).run()
+
+    def _solve_with(self, instance: Instance, low_level: SIPP | ChainSIPP, *,
+                    time_limit: float) -> PlanResult:
+        """``solve`` with a given single-agent search (RHCR's goal sequences)."""
+        if not time_limit > 0:
+            raise PlannerError(f"expected time_limit > 0 seconds, found {time_limit}")
+        return _Search(self, instance, Deadline(time_limit), low_level).run()
 
 
 @dataclass(eq=False)
@@ -177,12 +185,13 @@ def _mask_array(mask: int, size: int) -> np.ndarray:
 
 
 class _Search:
-    def __init__(self, planner: PBS, instance: Instance, deadline: Deadline) -> None:
+    def __init__(self, planner: PBS, instance: Instance, deadline: Deadline,
+                 low_level: SIPP | ChainSIPP | None = None) -> None:
         self.planner = planner
         self.instance = instance
         self.deadline = deadline
         self.num_agents = instance.num_agents
-        self.sipp = SIPP(instance, max_nodes=planner.max_ll_nodes)
+        self.sipp = low_level or SIPP(instance, max_nodes=planner.max_ll_nodes)
         self.table = PathTable(instance.grid.num_cells, self.num_agents,
                                capacity=4 * int(instance.shortest_path_lengths().sum()) + 1024,
                                window=planner.window)

@@ -14,9 +14,10 @@ conflict at any step ``t <= w`` (``validate_solution(..., window=w)``), so the e
 executes its first ``h <= w`` steps exactly. Its paths still end at the goals (and are the
 agents' shortest paths under the windowed constraints), so they may conflict after ``w``.
 
-Deviations from the paper: agents know only their *current* goal (the env reveals the next one
-on arrival), so an agent that arrives before the next replanning waits at that goal until then
-(the paper plans through a sequence of upcoming goals); no dummy paths or guide paths.
+Goals: :meth:`RHCR.solve` plans each agent to its current goal (an agent that arrives early
+rests there in the plan); :meth:`RHCR.solve_sequences` plans each agent through a sequence of
+upcoming goals, as the paper and POGEMA-benchmark's C++ do (which goals: the policy's rule,
+:mod:`mapf_env.policies.rhcr`). No dummy paths or guide paths.
 
 Driving the env: ``make_policy("rhcr")`` gives an :class:`~mapf_env.policies.ExpertPolicy` with
 ``replan="periodic"``: a new plan every ``period`` steps, or earlier when the positions leave
@@ -25,8 +26,13 @@ the plan; options ``"rhcr:window=10:period=5"``.
 
 from __future__ import annotations
 
+import numpy as np
+
+from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
+from mapf_env.planners.base import PlanResult
 from mapf_env.planners.pbs import PBS
+from mapf_env.planners.sipp_chain import ChainSIPP, DistanceCache
 
 __all__ = ["RHCR"]
 
@@ -51,6 +57,16 @@ class RHCR(PBS):
         if isinstance(period, bool) or not 1 <= int(period) <= int(window):
             raise PlannerError(f"expected 1 <= period <= window ({window}), found {period!r}")
         self.period = int(period)
+
+    def solve_sequences(self, instance: Instance, sequences: list[np.ndarray], *,
+                        time_limit: float = 60.0, distances: DistanceCache | None = None,
+                        ) -> PlanResult:
+        """Windowed PBS in which agent ``i`` plans through ``sequences[i]`` (its current goal
+        first, then the upcoming ones; :class:`~mapf_env.planners.sipp_chain.ChainSIPP` states
+        the rules), as the paper's RHCR does. Each path ends at the last goal of its sequence;
+        the window guarantee is the same (no collision at ``t <= w``)."""
+        low = ChainSIPP(instance, sequences, distances=distances, max_nodes=self.max_ll_nodes)
+        return self._solve_with(instance, low, time_limit=time_limit)
 
     def __repr__(self) -> str:
         return (f"RHCR(window={self.window}, period={self.period}, "

@@ -1,16 +1,35 @@
-"""RHCRPolicy: RHCR (windowed PBS every ``period`` steps) with new goals repaired in between.
+"""RHCRPolicy: RHCR (windowed PBS every ``period`` steps) through upcoming goals, along lanes.
 
-RHCR (:mod:`mapf_env.planners.rhcr`) replans every ``h`` steps. In the env an agent learns its
-next goal only when it reaches the current one, so between two replanning steps a plain
-periodic expert leaves it waiting where it arrived. This policy repairs those agents at once:
-on a step without a full replan, every agent whose current goal differs from its plan's goal
-gets a new path from SIPP (:class:`~mapf_env.planners.sipp.SIPP`) that avoids the rest of all
-other agents' planned paths within the rest of the window (``window - steps since the plan``,
-at least the steps left until the next replan, since ``period <= window``); repaired agents are
-avoided by the ones after them (agent order). An agent SIPP finds no such path for keeps its
-old plan (it waits at its reached goal) and is repaired at the next step or replanned with
-everyone at the next period. The plan therefore stays conflict-free up to the next replanning
-step, and the env executes it exactly.
+RHCR (:mod:`mapf_env.planners.rhcr`) replans every ``h`` steps (``period``) and resolves
+collisions for ``w`` steps (``window``). Three things decide how well it does in the env:
+
+* **Upcoming goals (an information assumption).** At each replanning step every agent is
+  planned through its current goal and then its next goals, taken in order while their
+  Manhattan length from the agent's cell (through the goals) is at most ``lookahead``
+  (default ``period``); consecutive equal goals count once, and an agent standing on its
+  current goal gets only that goal. This is the rule of POGEMA-benchmark's RHCR and of the
+  authors' code (goals appended while the Manhattan length stays within the simulation
+  window), which receives every agent's whole goal list at reset
+  (``global_lifelong_targets_xy``). The policy reads the goals the env already holds
+  (``env.unwrapped.task_state()``): explicit sequences and task files (POGEMA's protocol)
+  hold all of them; a generated lifelong stream holds only the current goal, so there the
+  sequences have one goal. ``lookahead=0`` plans to current goals only (the previous rule).
+* **Lanes.** With ``lanes=k`` (default 2) PBS's low level
+  (:class:`~mapf_env.planners.sipp_chain.ChainSIPP`) takes the one-way lane cost-to-go of
+  :mod:`mapf_env.policies.lanes` as its heuristic: a move against a through corridor's
+  direction counts ``1 + k`` there, so the search prefers paths along the lanes and opposite
+  flows use different corridors (paths need not be shortest; they stay collision-free within
+  the window). The fallback below is the lane PIBT. ``plan_lanes`` sets the heuristic's
+  penalty alone; ``lanes=0`` gives BFS distances and plain PIBT. On maps without through
+  corridors the lane costs are the distances.
+* **Repair.** On a step without a full replan, every agent that has visited all the goals of
+  its plan and has a new one gets a new path at once (through its next goals, as above) that
+  avoids the rest of all other agents' planned paths within the rest of the window (``window -
+  steps since the plan``, at least the steps left until the next replan, since ``period <=
+  window``); repaired agents are avoided by the ones after them (agent order). An agent for
+  which no such path exists keeps its old plan (it waits at its reached goal) and is repaired
+  at the next step or replanned with everyone at the next period. The plan therefore stays
+  conflict-free up to the next replanning step, and the env executes it exactly.
 
 When a replanning call fails (PBS's priority tree exhausted, its node budget ``max_hl_nodes``
 spent, or the time limit hit), the policy does not wait and call PBS again at the next step,
@@ -28,13 +47,14 @@ warehouse) an episode therefore costs a handful of failed calls instead of one p
 ``fallback="wait"`` keeps the plain expert's rule (follow the previous plan while the positions
 agree, else wait; call PBS at the next step).
 
-``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` is the plain periodic
-expert (``ExpertPolicy(RHCR(), replan="periodic")``), and ``"rhcr:max_hl_nodes=200"`` bounds
-each PBS call by priority-tree nodes.
+``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` does not repair between
+replanning steps, ``"rhcr:lanes=0:lookahead=0"`` is the previous session's default, and ``"rhcr:max_hl_nodes=200"``
+bounds each PBS call by priority-tree nodes.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any, cast
 
 import numpy as np
@@ -44,6 +64,7 @@ from mapf_env.errors import PlannerError
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, PathTable
 from mapf_env.planners.rhcr import RHCR
 from mapf_env.planners.sipp import SIPP
+from mapf_env.planners.sipp_chain import ChainSIPP, DistanceCache
 from mapf_env.policies.base import ActInfo
 from mapf_env.policies.expert import ExpertPolicy, _check_plan_kernel, _Plan
 from mapf_env.policies.pibt import PIBTPolicy
@@ -62,8 +83,14 @@ class RHCRPolicy(ExpertPolicy):
         fallback_steps: steps driven by the fallback after a failure (default ``period``),
             doubled after each further failure in a row up to ``fallback_cap`` (default 64).
         max_hl_nodes: PBS's priority-tree node budget per call (default 300; None: unbounded).
-        lanes: the fallback is :class:`~mapf_env.policies.lanes.LanePIBTPolicy` with this lane
-            penalty (``"rhcr:lanes=2"``); None (default): plain PIBT.
+        lanes: one-way lane penalty (:mod:`mapf_env.policies.lanes`; default 2): the fallback
+            is :class:`~mapf_env.policies.lanes.LanePIBTPolicy` with it, and PBS's low level
+            steers by the lane cost-to-go (``plan_lanes``); 0 or None: plain PIBT and BFS.
+        lookahead: plan through the upcoming goals while their Manhattan length from the
+            agent is at most this (default ``period``, POGEMA-benchmark's rule); 0: current
+            goals only (module docstring).
+        plan_lanes: the lane penalty of the low level's heuristic (default ``lanes``; 0: BFS
+            distances, the earliest paths).
         time_limit, seed, name: as :class:`ExpertPolicy`.
         **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options
             (``max_hl_nodes``, ``conflict_selection``, ``max_ll_nodes``).
@@ -75,9 +102,9 @@ class RHCRPolicy(ExpertPolicy):
 
     def __init__(self, *, window: int = 10, period: int = 5, repair: bool = True,
                  fallback: str = "pibt", fallback_steps: int | None = None,
-                 fallback_cap: int = 64, max_hl_nodes: int | None = 300, lanes: int | None = None,
-                 time_limit: float = 60.0, seed: int | None = None, name: str | None = None,
-                 **pbs_options: Any) -> None:
+                 fallback_cap: int = 64, max_hl_nodes: int | None = 300, lanes: int | None = 2,
+                 lookahead: int | None = None, plan_lanes: int | None = None, time_limit: float = 60.0, seed: int | None = None,
+                 name: str | None = None, **pbs_options: Any) -> None:
         super().__init__(RHCR(window=window, period=period, max_hl_nodes=max_hl_nodes,
                               **pbs_options), replan="periodic",
                          time_limit=time_limit, seed=seed, name=name or "rhcr")
@@ -93,6 +120,20 @@ class RHCRPolicy(ExpertPolicy):
             raise PlannerError(f"expected fallback_cap >= fallback_steps ({self.fallback_steps}), "
                                f"found {fallback_cap!r}")
         self.fallback_cap = int(fallback_cap)
+        horizon = self.period if lookahead is None else lookahead
+        if isinstance(horizon, bool) or int(horizon) < 0:
+            raise PlannerError(f"expected lookahead >= 0 or None, found {lookahead!r}")
+        self.lookahead = int(horizon)
+        for label, value in (("lanes", lanes), ("plan_lanes", plan_lanes)):
+            if value is not None and (isinstance(value, bool) or int(value) < 0):
+                raise PlannerError(f"expected {label} >= 0 or None, found {value!r}")
+        lanes = int(lanes) if lanes else None   # 0: no lanes
+        plan = lanes if plan_lanes is None else int(plan_lanes)
+        self.lanes = lanes
+        self.plan_lanes = plan or None
+        self._distances: DistanceCache | None = None
+        self._env: Any = None
+        self._plan_end = np.zeros(0, dtype=np.int64)   # cursor once a plan's goals are visited
         self._pibt: PIBTPolicy | None = None
         if fallback == "pibt" and lanes is not None:
             from mapf_env.policies.lanes import LanePIBTPolicy
@@ -115,6 +156,8 @@ class RHCRPolicy(ExpertPolicy):
         self._since = 0
         self._left = 0
         self._streak = 0
+        self._plan_end = np.zeros(0, dtype=np.int64)
+        self._env = env
 
     def _needs_plan(self, instance: Instance) -> bool:
         plan = self._plan
@@ -123,7 +166,12 @@ class RHCRPolicy(ExpertPolicy):
         return not np.array_equal(plan.cells(self._step), instance.starts)
 
     def _call_planner(self, instance: Instance, agents: list[str], info: ActInfo) -> None:
-        super()._call_planner(instance, agents, info)
+        upcoming = self._upcoming(instance)
+        if upcoming is None:
+            super()._call_planner(instance, agents, info)
+            self._plan_end = np.zeros(0, dtype=np.int64)
+        else:
+            self._call_sequences(instance, agents, info, *upcoming)
         if info.plan_source == "new":
             self._since = 0
             self._streak = 0
@@ -133,15 +181,83 @@ class RHCRPolicy(ExpertPolicy):
             self._left = min(self.fallback_cap, self.fallback_steps << min(self._streak, 30))
             self._streak += 1
 
+    def _upcoming(self, instance: Instance,
+                  rows: np.ndarray | None = None) -> tuple[list[np.ndarray], np.ndarray] | None:
+        """Goal sequences to plan through (module docstring), or None for current goals only
+        (``lookahead=0``, or an env without ``task_state()`` for these agents)."""
+        getter = getattr(getattr(self._env, "unwrapped", None), "task_state", None)
+        if self.lookahead == 0 or getter is None:
+            return None
+        state = getter()
+        if state.num_agents != instance.num_agents:
+            return None
+        if rows is None:
+            rows = np.arange(instance.num_agents)
+        return _sequences(state, instance, self.lookahead, rows)
+
+    def _call_sequences(self, instance: Instance, agents: list[str], info: ActInfo,
+                        sequences: list[np.ndarray], ends: np.ndarray) -> None:
+        """The planner call of :meth:`ExpertPolicy._call_planner`, through goal sequences."""
+        planner = cast(RHCR, self.planner)
+        start = time.perf_counter()
+        result = planner.solve_sequences(instance, sequences, time_limit=self.time_limit,
+                                         distances=self._cache(instance))
+        self.calls += 1
+        info.planner_called = True
+        info.planner_status = str(result.status)
+        info.planner_wall_s = time.perf_counter() - start
+        info.planner_stats = result.stats
+        if result.solved:
+            last = np.fromiter((int(q[-1]) for q in sequences), dtype=np.int32,
+                               count=len(sequences))
+            self._plan = _plan_of([np.asarray(p, dtype=np.int32) for p in result.paths],
+                                  instance.starts, last)
+            self._plan_agents = list(agents)
+            self._step = 0
+            self._plan_end = ends
+            info.plan_source = "new"
+            return
+        self.failures += 1
+        info.failure = str(result.status)
+        self._plan = None   # with fallback="wait": every agent waits, PBS is called next step
+        self._plan_agents = []
+        self._step = 0
+        info.plan_source = "wait"
+
+    def _cache(self, instance: Instance) -> DistanceCache:
+        """The low level's cost-to-go rows: BFS, or lane costs with ``plan_lanes``."""
+        grid = instance.grid
+        if self._distances is None or self._distances.grid is not grid:
+            fill = None
+            if self.plan_lanes:
+                from mapf_env.policies.lanes import lane_costs, lane_distances
+
+                cost = lane_costs(grid, self.plan_lanes)
+
+                def fill(cell: int) -> np.ndarray:
+                    return lane_distances(grid, cost, np.array([cell]))[0]
+            self._distances = DistanceCache(grid, fill)
+        return self._distances
+
+    def _changed(self, instance: Instance) -> np.ndarray:
+        """Agents to repair: those whose current goal is not (or no longer) in their plan."""
+        plan = self._plan
+        assert plan is not None
+        if self._plan_end.shape[0] == plan.num_agents:
+            visited = np.asarray(self._env.unwrapped.goals_reached)
+            return np.flatnonzero((visited >= self._plan_end) & (plan.goals != instance.goals))
+        return np.flatnonzero(plan.goals != instance.goals)
+
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         if not self._ready:
             self.reset(env)
+        self._env = env
         if self._left > 0:
             return self._fallback_act(env, observations, ActInfo(plan_source="policy"))
         if self.repair and self._plan is not None:
             instance = env.unwrapped.instance()
             if not self._needs_plan(instance):
-                changed = np.flatnonzero(self._plan.goals != instance.goals)
+                changed = self._changed(instance)
                 if changed.size:
                     self._repair(instance, changed)
         actions = super().act(env, observations)
@@ -179,8 +295,14 @@ class RHCRPolicy(ExpertPolicy):
             table.set_path(i, path)
         role = np.full(n, ROLE_HARD, dtype=np.int8)
         goals = plan.goals.copy()
-        # one SIPP (one workspace, one distance matrix) for all agents repaired in this step
-        sipp = SIPP(Instance.trusted(grid, instance.starts[changed], instance.goals[changed]))
+        sub = Instance.trusted(grid, instance.starts[changed], instance.goals[changed])
+        upcoming = self._upcoming(instance, changed) if self._plan_end.shape[0] == n else None
+        # one search (one workspace, one distance matrix) for all agents repaired in this step
+        sipp: SIPP | ChainSIPP
+        if upcoming is None:
+            sipp = SIPP(sub)
+        else:
+            sipp = ChainSIPP(sub, upcoming[0], distances=self._cache(instance))
         for k, a in enumerate(changed.tolist()):
             role[a] = ROLE_IGNORE
             result = sipp.plan(k, table, role)
@@ -189,10 +311,45 @@ class RHCRPolicy(ExpertPolicy):
                 continue
             paths[a] = result.path.astype(np.int32)
             table.set_path(a, paths[a])
-            goals[a] = instance.goals[a]
+            goals[a] = paths[a][-1]
+            if upcoming is not None:
+                self._plan_end[a] = upcoming[1][k]
             self.repairs += 1
         self._plan = _plan_of(paths, instance.starts, goals)
         self._step = 0
+
+
+def _sequences(state: Any, instance: Instance, horizon: int,
+               rows: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """Per agent in ``rows``: its current goal, then its next goals from the task state while
+    the Manhattan length from its cell through the goals so far is at most ``horizon``
+    (POGEMA-benchmark's RHCR rule, with its ``simulation_window``); consecutive equal goals
+    once (the env visits them in one step). An agent standing on its current goal gets only
+    that goal (a visit needs a step). Also the cursor each agent has once the sequence is
+    visited."""
+    width = instance.grid.width
+    cells, offsets, cursor = state.cells, state.offsets, state.cursor
+    sequences: list[np.ndarray] = []
+    ends = np.empty(rows.shape[0], dtype=np.int64)
+    for k, i in enumerate(rows.tolist()):
+        here, goal = int(instance.starts[i]), int(instance.goals[i])
+        lo, hi = int(offsets[i]), int(offsets[i + 1])
+        nxt = lo + int(cursor[i]) + 1
+        seq = [goal]
+        if here != goal:
+            length = abs(here // width - goal // width) + abs(here % width - goal % width)
+            prev = goal
+            while length <= horizon and nxt < hi:
+                cell = int(cells[nxt])
+                nxt += 1
+                if cell == prev:
+                    continue
+                length += abs(prev // width - cell // width) + abs(prev % width - cell % width)
+                seq.append(cell)
+                prev = cell
+        sequences.append(np.array(seq, dtype=np.int32))
+        ends[k] = nxt - lo
+    return sequences, ends
 
 
 def _plan_of(paths: list[np.ndarray], starts: np.ndarray, goals: np.ndarray) -> _Plan:
