@@ -78,3 +78,16 @@ def test_options_checked():
     with pytest.raises(MapfEnvError):
         lane_costs(GRID, -1)
     assert np.issubdtype(lane_costs(GRID, 1).dtype, np.integer)
+
+
+def test_lane_rows_shared_by_goal_equal_lane_distances():
+    env = _env(30)
+    policy = make_policy("pibt:lanes=2")
+    run_episode(env, policy, seed=5)
+    rows = policy._lane_rows
+    assert rows is not None and rows.refs.sum() == rows.agent_row.size
+    goals = rows.sources[rows.agent_row]
+    want = lane_distances(policy._grid, lane_costs(policy._grid, 2), goals)
+    assert np.array_equal(rows.table[rows.agent_row], want)
+    held = rows.sources[rows.sources >= 0]
+    assert np.unique(held).size == held.size           # one row per goal

@@ -15,8 +15,10 @@ Rules (pinned by ``tests/test_lanes.py``):
   in (a west move from a cell of an eastbound row; a north move from a cell of a southbound
   column). Waiting costs 1. A cell in both a row and a column corridor takes both penalties.
   Moves are never forbidden, so every goal stays reachable and PIBT's guarantees are kept.
-* **Cost-to-go**: one row per agent, ``d[v]`` the least total cost from ``v`` to its goal
-  (Dijkstra over the reversed moves, the project's heap), refilled when the goal changes.
+* **Cost-to-go**: ``d[v]``, the least total cost from ``v`` to the agent's goal (Dijkstra over
+  the reversed moves, the project's heap), one int32 row per distinct goal, shared by the agents
+  with that goal and cached after release as PIBT's BFS rows are
+  (:class:`~mapf_env.core.distance.GoalRows`), filled when a goal has no row.
 * **Preferences**: move ``a`` from cell ``u`` to ``v`` ranks by ``cost(u, a) + d[v] + noise``
   (PIBT's uniform tie-break), walls forbidden; priorities, inheritance and swap as
   :class:`~mapf_env.policies.pibt.PIBTPolicy`. With ``penalty=0`` the ranking is plain PIBT's.
@@ -32,6 +34,7 @@ from typing import Any
 import numba as nb
 import numpy as np
 
+from mapf_env.core.distance import GoalRows
 from mapf_env.core.grid import GridMap
 from mapf_env.core.heap import heap_pop, heap_push
 from mapf_env.errors import MapfEnvError
@@ -108,6 +111,21 @@ def _fill(grid: GridMap, cost: np.ndarray, goals: np.ndarray, rows: np.ndarray,
     _dijkstra_rows(grid.neighbors, cost, goals, rows, out, keys, items)
 
 
+class _LaneRows(GoalRows):
+    """:class:`GoalRows` whose rows are lane cost-to-go rows (int32, ``UNREACHABLE``)."""
+
+    __slots__ = ("_grid_map", "_cost")
+
+    def __init__(self, grid: GridMap, cost: np.ndarray, num_agents: int) -> None:
+        super().__init__(grid.neighbors, num_agents, dtype=np.int32)
+        self._grid_map = grid
+        self._cost = cost
+
+    def _fill(self, sources: np.ndarray, slots: np.ndarray) -> None:
+        _fill(self._grid_map, self._cost, np.asarray(sources, dtype=np.int64),
+              np.asarray(slots, dtype=np.int64), self.table)
+
+
 class LanePIBTPolicy(PIBTPolicy):
     """PIBT ranking moves by the lane cost-to-go (module docstring).
 
@@ -123,8 +141,7 @@ class LanePIBTPolicy(PIBTPolicy):
             raise MapfEnvError(f"expected a lane penalty >= 0, found {penalty!r}")
         self.penalty = int(penalty)
         self._cost = np.zeros((0, 5), dtype=np.int32)
-        self._rows = np.zeros((0, 0), dtype=np.int32)
-        self._row_goal = np.zeros(0, dtype=np.int64)
+        self._lane_rows: _LaneRows | None = None
 
     def _setup(self, env: Any, instance: Any) -> None:
         base = env.unwrapped
@@ -133,30 +150,27 @@ class LanePIBTPolicy(PIBTPolicy):
         self._grid = instance.grid
         n = len(self._agents)
         self._cost = lane_costs(instance.grid, self.penalty)
-        self._rows = np.empty((n, instance.grid.num_cells), dtype=np.int32)
-        self._row_goal = np.full(n, -1, dtype=np.int64)
+        self._lane_rows = _LaneRows(instance.grid, self._cost, n)
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
 
     def _rank(self, rows: np.ndarray, cells: np.ndarray,
               goals: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
+        assert self._lane_rows is not None
         slots = rows.astype(np.int64)
         cells = np.asarray(cells, dtype=np.int64)
-        goals = np.asarray(goals, dtype=np.int64)
-        changed = np.flatnonzero(self._row_goal[slots] != goals)
-        if changed.size:
-            _fill(self._grid, self._cost, goals[changed], slots[changed], self._rows)
-            self._row_goal[slots[changed]] = goals[changed]
-            fresh = changed[self._fresh[slots[changed]]]
-            if fresh.size:   # PIBT's initial tie-breaker, from the lane cost-to-go
-                own = slots[fresh]
-                self._priorities[own] = init_priorities(self._rows[own, cells[fresh]],
-                                                        self._grid.num_cells)
-                self._fresh[own] = False
+        use, got = self._lane_rows.update(slots, goals)
+        table = self._lane_rows.table
+        fresh = got[self._fresh[slots[got]]]
+        if fresh.size:   # PIBT's initial tie-breaker, from the lane cost-to-go
+            own = slots[fresh]
+            self._priorities[own] = init_priorities(table[use[fresh], cells[fresh]],
+                                                    self._grid.num_cells)
+            self._fresh[own] = False
         nxt = self._grid.neighbors[cells]                        # (N, 5), -1 = wall
-        togo = self._rows[slots[:, None], np.maximum(nxt, 0)].astype(np.float64)
+        togo = table[use[:, None], np.maximum(nxt, 0)].astype(np.float64)
         step = self._cost[cells].astype(np.float64)
         step[:, 0] = 1.0                                         # waiting costs one step
         prefs = -(togo + step + self._rng.random((len(slots), 5)))
         prefs[(nxt < 0) | (togo >= UNREACHABLE)] = -np.inf
-        return prefs, self._rows, rows
+        return prefs, table, use
