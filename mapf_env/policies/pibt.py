@@ -17,11 +17,11 @@ observation windows.
 
 Row budget (``fill_budget``): how many rows one step may fill.
 
-* ``"auto"`` (the default): ``max(1, AUTO_FILL_CELLS // cells)`` rows, i.e. about 128 MB of
-  uint16 rows and 0.3 s of BFS per step on this project's 2-core machine (1,203 rows on the
-  55,760-cell warehouse-20-40-10-2-2). Below that many new goals per step (every step of the
-  package's tests and of maps up to 67,000 cells with fewer agents than 1,000) it is plain PIBT,
-  move for move.
+* ``"auto"`` (the default): ``max(1, AUTO_FILL_CELLS // cells)`` rows (2**25 cells: 64 MiB of
+  uint16 rows; 601 rows on the 55,760-cell warehouse-20-40-10-2-2, about 0.1 s of BFS plus, on
+  this project's VM, about as much again for touching fresh memory). With fewer new goals in a
+  step (every step of the package's tests, and of maps up to 33,554 cells with fewer than 1,000
+  new goals per step) it is plain PIBT, move for move.
 * ``"all"`` (or None): every row every step, plain PIBT at any scale (4,000 agents on the map
   above: a first step of about 2 s).
 * an integer ``k``: at most ``k`` rows.
@@ -54,8 +54,8 @@ from mapf_env.policies.base import instance_agents
 
 __all__ = ["AUTO_FILL_CELLS", "PIBTPolicy"]
 
-#: Cells of distance rows that ``fill_budget="auto"`` fills per step at most (2**26).
-AUTO_FILL_CELLS = 1 << 26
+#: Cells of distance rows that ``fill_budget="auto"`` fills per step at most (2**25).
+AUTO_FILL_CELLS = 1 << 25
 
 
 class PIBTPolicy:
