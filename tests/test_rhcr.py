@@ -111,7 +111,7 @@ def test_repair__new_goals_planned_between_replans_without_conflicts():
     grid = mapf_env.maps.warehouse("2-2-3-1-1")
     env = mapf_env.parallel_env(grid, None, num_agents=12, goals="warehouse",
                                 task_mode="lifelong", max_cycles=80)
-    policy = _Checked(window=5, period=5)
+    policy = _Checked(window=5, period=5, lookahead=0)   # current goals: repairs happen
     rec = run_episode(env, policy, seed=5)
     assert policy.repairs > 0 and rec.planner_failures == 0
     assert sum(s.collisions for s in rec.steps) == 0
@@ -189,13 +189,18 @@ class _SeqRecorder(RHCRPolicy):
         return actions
 
 
-@pytest.mark.parametrize("plan_lanes", [None, 2])
-def test_upcoming_goals__plans_through_them_and_the_env_executes_them(plan_lanes):
+@pytest.mark.parametrize(("plan_lanes", "generated"), [(None, False), (2, False), (2, True)])
+def test_upcoming_goals__plans_through_them_and_the_env_executes_them(plan_lanes, generated):
     from mapf_env.envs.tasks import generate_tasks
 
     grid = mapf_env.maps.warehouse("2-2-3-1-1")
-    tasks = generate_tasks(grid, 12, 40, source="warehouse", seed=2)
-    env = mapf_env.parallel_env(grid, None, tasks=tasks, task_mode="lifelong", max_cycles=60)
+    if generated:   # the env's own stream, read ahead through upcoming_goals()
+        env = mapf_env.parallel_env(grid, None, num_agents=12, goals="warehouse",
+                                    task_mode="lifelong", max_cycles=60)
+    else:
+        tasks = generate_tasks(grid, 12, 40, source="warehouse", seed=2)
+        env = mapf_env.parallel_env(grid, None, tasks=tasks, task_mode="lifelong",
+                                    max_cycles=60)
     policy = _SeqRecorder(window=6, period=3, lookahead=8, plan_lanes=plan_lanes)
     trail = []
     rec = run_episode(env, policy, seed=2,

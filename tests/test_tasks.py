@@ -224,3 +224,38 @@ def test_explicit__unreachable_and_blocked_checkpoints():
         mapf_env.parallel_env(grid, None, starts=[(0, 0)], goals=[[(0, 1), (0, 4)]])
     with pytest.raises(EnvConfigError, match="blocked"):
         mapf_env.parallel_env(grid, None, starts=[(0, 0)], goals=[[(0, 2)]])
+
+
+@pytest.mark.parametrize("source", ["warehouse", "random"])
+def test_upcoming_goals__equal_the_goals_the_env_then_assigns(source):
+    from mapf_env.evaluation import run_episode
+    from mapf_env.policies import make_policy
+
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    env = mapf_env.parallel_env(grid, None, num_agents=20, goals=source, task_mode="lifelong",
+                                max_cycles=120)
+    seen = []
+
+    def look(e, _step):
+        if e.unwrapped.num_steps in (0, 30):
+            seen.append(e.unwrapped.upcoming_goals(12))
+
+    env.reset(seed=4)
+    seen.append(env.unwrapped.upcoming_goals(12))
+    before = env.unwrapped.task_state()
+    assert np.array_equal(env.unwrapped.task_state().cells, before.cells)   # nothing changed
+    run_episode(env, make_policy("pibt"), seed=4, on_step=look)
+    final = env.unwrapped.task_state()
+    assert len(seen) == 2 and final.cursor.max() >= 3   # the env generated goals past the first ones
+    for ahead in seen:
+        for i in range(20):
+            mine, theirs = ahead.checkpoints(i), final.checkpoints(i)
+            n = min(len(mine), len(theirs))
+            assert len(mine) >= ahead.cursor[i] + 12
+            assert mine[:n].tolist() == theirs[:n].tolist()
+    # explicit sequences come back as they are
+    explicit = mapf_env.parallel_env(OPEN, None, starts=[(0, 0)], goals=[[(2, 3), (0, 3)]],
+                                     task_mode="lifelong")
+    explicit.reset(seed=0)
+    assert explicit.unwrapped.upcoming_goals(5).cells.tolist() == \
+        explicit.unwrapped.task_state().cells.tolist()

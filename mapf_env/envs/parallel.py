@@ -438,6 +438,23 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         return TaskState(state.cells, state.offsets, state.cursor, mode=cfg.task_mode,
                          source=source)
 
+    def upcoming_goals(self, count: int) -> TaskState:
+        """:meth:`task_state` with every agent's sequence extended to at least ``count`` goals
+        from its current one: in lifelong mode with a goal source (``"random"``,
+        ``"warehouse"``) by the draws the env itself will make when the agent gets there
+        (generated goal ``k`` depends only on the reset seed, the agent, ``k`` and goal
+        ``k - 1``), so the answer equals the goals the env then assigns; other sequences as
+        they are. The env's state is not changed. An expert that reads it knows the future
+        goal list, as POGEMA hands it to RHCR (``global_lifelong_targets_xy``)."""
+        state = self.task_state()
+        world = self._world
+        if not world.generate:
+            return state
+        from mapf_env.envs.tasks import extend_generated
+
+        return extend_generated(state, count, int(world.task_key[0]), world.pool_cells,
+                                world.pool_offsets)
+
     @property
     def goals_reached(self) -> np.ndarray:
         """Checkpoints visited per agent in the current episode, possible_agents order."""

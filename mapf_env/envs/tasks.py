@@ -323,6 +323,41 @@ def advance_env(pos, goals, active, cells, start, length, cap, cursor, visits, k
 
 
 
+@nb.njit(cache=True, nogil=True)
+def _extend_kernel(key, cells, offsets, new_offsets, pool_cells, pool_offsets, out):
+    """Agent ``i``'s known goals, then generated goals up to ``new_offsets[i + 1]``: goal ``k``
+    drawn from goal ``k - 1`` exactly as :func:`advance_env` draws it (the agent stands on
+    goal ``k - 1`` when goal ``k`` is drawn)."""
+    for i in range(offsets.shape[0] - 1):
+        lo = offsets[i]
+        n = offsets[i + 1] - lo
+        at = new_offsets[i]
+        for k in range(n):
+            out[at + k] = cells[lo + k]
+        prev = cells[lo + n - 1]
+        for k in range(n, new_offsets[i + 1] - at):
+            prev = draw_goal(key, i, k, prev, pool_cells, pool_offsets)
+            out[at + k] = prev
+
+
+def extend_generated(state: TaskState, count: int, key: int, pool_cells: np.ndarray,
+                     pool_offsets: np.ndarray) -> TaskState:
+    """``state`` with every agent's sequence extended to at least ``count`` goals from its
+    current one, by the draws a lifelong goal source will make (generated goal ``k`` depends
+    only on the key, the agent, ``k`` and goal ``k - 1``; module docstring)."""
+    if int(count) < 1:
+        raise EnvConfigError(f"expected count >= 1, found {count}")
+    lengths = np.diff(state.offsets).astype(np.int64)
+    wanted = np.maximum(lengths, state.cursor.astype(np.int64) + int(count))
+    new_offsets = np.zeros(lengths.shape[0] + 1, dtype=np.int64)
+    np.cumsum(wanted, out=new_offsets[1:])
+    out = np.empty(int(new_offsets[-1]), dtype=np.int32)
+    _extend_kernel(np.uint64(key), state.cells, state.offsets.astype(np.int64), new_offsets,
+                   pool_cells, pool_offsets, out)
+    return TaskState(out, new_offsets.astype(np.int32), state.cursor.copy(), mode=state.mode,
+                     source=state.source)
+
+
 def generate_tasks(grid: GridMap, num_agents: int, num_checkpoints: int, *,
                    source: str = "random", seed: int | None = None, name: str = ""):
     """A :class:`~mapf_env.maps.taskfile.TaskSet` of generated starts and checkpoints.

@@ -10,10 +10,13 @@ collisions for ``w`` steps (``window``). Three things decide how well it does in
   current goal gets only that goal. This is the rule of POGEMA-benchmark's RHCR and of the
   authors' code (goals appended while the Manhattan length stays within the simulation
   window), which receives every agent's whole goal list at reset
-  (``global_lifelong_targets_xy``). The policy reads the goals the env already holds
-  (``env.unwrapped.task_state()``): explicit sequences and task files (POGEMA's protocol)
-  hold all of them; a generated lifelong stream holds only the current goal, so there the
-  sequences have one goal. ``lookahead=0`` plans to current goals only (the previous rule).
+  (``global_lifelong_targets_xy``). The policy reads them from
+  ``env.unwrapped.upcoming_goals(k)``: explicit sequences and task files (POGEMA's protocol)
+  as given, a generated lifelong stream (``goals="random"`` / ``"warehouse"``) extended by the
+  draws the env will make (they depend only on the reset seed, the agent, the goal's index and
+  the previous goal), so the policy knows exactly the goals the env will assign; envs with
+  only ``task_state()`` give the goals they hold. ``lookahead=0`` plans to current goals only
+  (the previous rule).
 * **Lanes.** With ``lanes=k`` (default 2) PBS's low level
   (:class:`~mapf_env.planners.sipp_chain.ChainSIPP`) takes the one-way lane cost-to-go of
   :mod:`mapf_env.policies.lanes` as its heuristic: a move against a through corridor's
@@ -185,10 +188,14 @@ class RHCRPolicy(ExpertPolicy):
                   rows: np.ndarray | None = None) -> tuple[list[np.ndarray], np.ndarray] | None:
         """Goal sequences to plan through (module docstring), or None for current goals only
         (``lookahead=0``, or an env without ``task_state()`` for these agents)."""
-        getter = getattr(getattr(self._env, "unwrapped", None), "task_state", None)
+        env = getattr(self._env, "unwrapped", None)
+        ahead = getattr(env, "upcoming_goals", None)
+        getter = getattr(env, "task_state", None)
         if self.lookahead == 0 or getter is None:
             return None
-        state = getter()
+        # each further goal differs from the one before it, so lookahead + 1 goals past the
+        # current one are the most the Manhattan rule can take
+        state = getter() if ahead is None else ahead(self.lookahead + 2)
         if state.num_agents != instance.num_agents:
             return None
         if rows is None:
