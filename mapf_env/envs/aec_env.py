@@ -122,7 +122,7 @@ class MAPFAECEnv(AECEnv):
         self._cumulative_rewards = dict.fromkeys(self.agents, 0)
         self._skip_agent_selection = None
         self._dead = 0
-        self._zero_rewards: dict[str, int] = {}
+        self._zero_rewards = dict.fromkeys(self.possible_agents, 0)
 
     def _start_cycle(self, order: list[str]) -> None:
         core = self.parallel
@@ -177,10 +177,10 @@ class MAPFAECEnv(AECEnv):
         if not self._has_reset:
             EnvLogger.error_step_before_reset()
         self._has_updated = True
-        if not self.agents:
+        if not self._s_agents:
             EnvLogger.warn_step_after_terminated_truncated()
             return
-        agent = self.agent_selection
+        agent = self._s_sel
         if self._dead:   # agents ended by the last cycle take their dead steps first, in order
             if action is not None:
                 raise InvalidActionError(f"expected None as the action of {agent}, which "
@@ -195,11 +195,13 @@ class MAPFAECEnv(AECEnv):
         if self._last == 0:
             self._end_cycle()
             return
-        rewards = self.rewards
-        zero = self._zero_rewards
-        if len(zero) != len(rewards) or zero.keys() != rewards.keys():
-            zero = self._zero_rewards = dict.fromkeys(rewards, 0)
-        self.rewards = zero.copy()   # a copy is several times cheaper than fromkeys
+        # the last cycle's rewards become 0, in place as parallel_to_aec clears them; with
+        # every agent in it, from a dict of zeros (C-level update, no per-key Python)
+        rewards = self._s_rewards
+        if len(rewards) == len(self._zero_rewards):
+            rewards.update(self._zero_rewards)
+        else:
+            rewards.update(dict.fromkeys(rewards, 0))
         self._slow = False
         self._turn = 1
         self._s_sel = self._order[1]
@@ -212,7 +214,7 @@ class MAPFAECEnv(AECEnv):
 
     def _end_cycle(self) -> None:
         core = self.parallel
-        buf = core._actions[0]
+        buf = core._action_row
         if self._rows is None:
             self._pack(buf, 0, *self._acts)
         else:   # agents removed earlier wait (they are inactive)

@@ -310,6 +310,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         """Views of the world's per-agent outputs read every step, and the step kernel's
         arguments, built on the first step (again after unpickling)."""
         w = self._world
+        self._action_row = self._actions[0]   # the native AEC env's target
         self._row_rewards = w.rewards[0]
         self._row_terminated = w.terminated[0]
         self._row_truncated = w.truncated[0]
@@ -564,7 +565,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         same as the general path."""
         world = self._world
         args = self._fast_args
-        if args is None or world.single_step_stale(args):
+        if args is None or world._tables_stale or args[13] is not world.tables:
+            # (when they go stale: MAPFWorld.single_step_args)
             args = self._fast_args = world.single_step_args(
                 self._actions, self._info.cell_pattern, self._info_keys)
             self._fast_fn = kernels.single_step_kernel   # the dispatcher, for one call
@@ -756,8 +758,8 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         state = self.__dict__.copy()
         state["_window"] = None  # a display connection cannot travel; it reopens on render()
         del state["_info"]  # templates holding shared read-only masks, rebuilt on load
-        for name in ("_row_rewards", "_row_terminated", "_row_truncated", "_fast_args",
-                     "_fast_fn"):   # views of the world's arrays and a compiled entry point
+        for name in ("_action_row", "_row_rewards", "_row_terminated", "_row_truncated",
+                     "_fast_args", "_fast_fn"):   # views and a compiled entry point
             state.pop(name, None)
         return state
 

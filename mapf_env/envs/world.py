@@ -353,7 +353,9 @@ class MAPFWorld:
                          info_keys: np.ndarray) -> tuple:
         """The arguments of :func:`kernels.single_step_kernel` after ``obs_out, max_cycles``
         (env 0 of a world of one env, one goal per agent; the distance tables allocated and
-        current). They stay valid until :meth:`single_step_stale` says otherwise."""
+        current). They stay valid while the goals do not change (``_tables_stale`` stays
+        False: a reset sets it) and ``args[13] is self.tables`` (the tables were allocated
+        after)."""
         assert self.num_envs == 1 and not self.has_tasks
         if self._tables_stale:
             self._refresh_tables()
@@ -362,11 +364,6 @@ class MAPFWorld:
                 self.weights, self.config.remove_on_goal, self.pad_maps, self.tables,
                 self.geometry, self.padded_width, self.windows, self._window, cell_pattern,
                 info_keys)
-
-    def single_step_stale(self, args: tuple) -> bool:
-        """Whether ``args`` of :meth:`single_step_args` need rebuilding: the goals changed
-        since (a reset), or the tables were allocated."""
-        return self._tables_stale or args[13] is not self.tables   # 13: tables
 
     def _bad_action(self, actions: np.ndarray, row: int) -> None:
         e, i = divmod(row, self.num_agents)
