@@ -22,6 +22,8 @@ step (policy + env step), throughput, goals, collisions, the process's peak resi
 
     python benchmarks/lifelong_scale.py
     python benchmarks/lifelong_scale.py --rows 4000 --steps-4000 200
+    git archive 43334cd | tar -x -C /tmp/before    # the package before this session's rows
+    python benchmarks/lifelong_scale.py --rows 4000 --baseline pibt --baseline-tree /tmp/before
 """
 
 from __future__ import annotations
@@ -35,7 +37,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+# --tree: a run may import another checkout of the package (the before side of a before/after)
+sys.path.insert(0, os.environ.get("LIFELONG_SCALE_TREE") or str(Path(__file__).resolve().parents[1]))
 
 import mapf_env  # noqa: E402
 from mapf_env.evaluation import run_episode  # noqa: E402
@@ -70,9 +73,10 @@ def run_row(map_name: str, agents: int, steps: int, policy_spec: str, seed: int)
             "peak_mib": _peak_mib(), "load": load}
 
 
-def _in_fresh_process(key: str, steps: int, spec: str, seed: int) -> dict:
+def _in_fresh_process(key: str, steps: int, spec: str, seed: int, tree: str | None) -> dict:
     cmd = [sys.executable, __file__, "--one", key, str(steps), spec, str(seed)]
-    out = subprocess.run(cmd, check=True, capture_output=True, text=True).stdout
+    env = dict(os.environ, LIFELONG_SCALE_TREE=tree or "")
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
     return json.loads(out.strip().splitlines()[-1])
 
 
@@ -90,19 +94,25 @@ def main(argv: list[str] | None = None) -> int:
                         help="second policy run side by side ('none': skip)")
     parser.add_argument("--gap", type=float, default=8.0,
                         help="seconds between runs (default 8)")
+    parser.add_argument("--baseline-tree", default=None,
+                        help="run the baseline with the package of this checkout (e.g. an "
+                             "older commit unpacked by `git archive`); default: this one")
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
-    specs = [args.policy] + ([] if args.baseline.lower() == "none" else [args.baseline])
+    specs = [(args.policy, None)]
+    if args.baseline.lower() != "none":
+        specs.append((args.baseline, args.baseline_tree))
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("| map | agents | policy | steps | setup s | episode s | total s | first s/step "
           "| mean s/step | max s/step | throughput | goals | collisions | peak MiB | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key in args.rows:
         steps = args.steps_1000 if key == "1000" else args.steps_4000
-        for spec in specs:
+        for spec, tree in specs:
             time.sleep(args.gap)
-            r = _in_fresh_process(key, steps, spec, args.seed)
-            print(f"| {r['map']} | {r['agents']} | `{r['policy']}` | {r['steps']} | "
+            r = _in_fresh_process(key, steps, spec, args.seed, tree)
+            label = f"`{r['policy']}`" + (f" ({Path(tree).name})" if tree else "")
+            print(f"| {r['map']} | {r['agents']} | {label} | {r['steps']} | "
                   f"{r['setup_s']:.2f} | {r['episode_s']:.2f} | {r['total_s']:.2f} | "
                   f"{r['first_step_s']:.4f} | {r['mean_step_s']:.4f} | {r['max_step_s']:.4f} | "
                   f"{r['throughput']:.2f} | {r['goals']} | {r['collisions']} | "
