@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections import deque
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -79,6 +80,8 @@ def test_hand_made__shared_cached_and_budgeted():
     # unchanged goals: nothing filled, nobody new
     slots, got = rows.update(agents, goals)
     assert rows.filled == 0 and got.size == 0
+    with pytest.raises(TypeError, match="update"):
+        rows.assign(goals)
 
 
 def test_released_rows_cached_and_recycled_oldest_first():

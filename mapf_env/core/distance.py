@@ -352,6 +352,11 @@ class GoalRows(DistanceRows):
             self._fill(self.sources[slots], slots)
         return self.agent_row[agents].copy(), np.asarray(got, dtype=np.int64)
 
+    def assign(self, sources: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        """Not for a shared store: slots are given out by :meth:`update` (TypeError)."""
+        raise TypeError("expected GoalRows.update(agents, goals): its slots are shared and "
+                        "counted, so they cannot be assigned directly")
+
     def _release(self, slot: int) -> None:
         self.refs[slot] -= 1
         if self.refs[slot] == 0:
