@@ -18,7 +18,10 @@ faster). Each run warms the numba kernels up on a 20-step episode first (untimed
 or cache loading), then times: construction + ``reset`` (``setup s``), the episode (``episode
 s``: ``run_episode`` wall time, policy + env), the first step, the mean step and the largest
 step (policy + env step), throughput, goals, collisions, the process's peak resident memory
-(``ru_maxrss``) and the 1-minute load average when the run started.
+(``ru_maxrss``) and the 1-minute load average when the run started. ``first CPU s`` and ``max
+CPU s``: the process's CPU seconds (user + system, all threads) of the first and of the largest
+step, which other sessions' load does not inflate: on an idle machine a one-thread step's wall
+time is about its CPU time, a step whose row fill runs on two threads takes less.
 
     python benchmarks/lifelong_scale.py
     python benchmarks/lifelong_scale.py --rows 4000 --steps-4000 200
@@ -40,11 +43,18 @@ from pathlib import Path
 # --tree: a run may import another checkout of the package (the before side of a before/after)
 sys.path.insert(0, os.environ.get("LIFELONG_SCALE_TREE") or str(Path(__file__).resolve().parents[1]))
 
+import numpy as np  # noqa: E402
+
 import mapf_env  # noqa: E402
 from mapf_env.evaluation import run_episode  # noqa: E402
 from mapf_env.policies import make_policy  # noqa: E402
 
 ROWS = {"1000": ("warehouse-10-20-10-2-1", 1000), "4000": ("warehouse-20-40-10-2-2", 4000)}
+
+
+def _cpu_s() -> float:
+    r = resource.getrusage(resource.RUSAGE_SELF)
+    return r.ru_utime + r.ru_stime
 
 
 def _peak_mib() -> float:
@@ -62,13 +72,17 @@ def run_row(map_name: str, agents: int, steps: int, policy_spec: str, seed: int)
     env.reset(seed=seed)
     setup = time.perf_counter() - t0
     policy = make_policy(policy_spec)
-    rec = run_episode(env, policy, seed=seed)
+    marks: list[float] = []     # process CPU seconds after the resets and after each step
+    rec = run_episode(env, policy, seed=seed, on_reset=lambda _env: marks.append(_cpu_s()),
+                      on_step=lambda _env, _step: marks.append(_cpu_s()))
     total = time.perf_counter() - t0
     per_step = [s.action_time_s + s.env_step_time_s for s in rec.steps]
+    cpu = np.diff(np.asarray(marks)).tolist()
     return {"map": map_name, "agents": agents, "policy": policy_spec, "steps": rec.num_steps,
             "setup_s": setup, "episode_s": rec.wall_time_s, "total_s": total,
             "first_step_s": per_step[0], "mean_step_s": sum(per_step) / len(per_step),
-            "max_step_s": max(per_step), "throughput": rec.throughput,
+            "max_step_s": max(per_step), "first_cpu_s": cpu[0], "max_cpu_s": max(cpu),
+            "throughput": rec.throughput,
             "goals": sum(rec.goals_reached), "collisions": sum(s.collisions for s in rec.steps),
             "peak_mib": _peak_mib(), "load": load}
 
@@ -104,8 +118,9 @@ def main(argv: list[str] | None = None) -> int:
         specs.append((args.baseline, args.baseline_tree))
     print(f"load average at start: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     print("| map | agents | policy | steps | setup s | episode s | total s | first s/step "
-          "| mean s/step | max s/step | throughput | goals | collisions | peak MiB | load |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
+          "| mean s/step | max s/step | first CPU s | max CPU s | throughput | goals | collisions "
+          "| peak MiB | load |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key in args.rows:
         steps = args.steps_1000 if key == "1000" else args.steps_4000
         for spec, tree in specs:
@@ -115,6 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {r['map']} | {r['agents']} | {label} | {r['steps']} | "
                   f"{r['setup_s']:.2f} | {r['episode_s']:.2f} | {r['total_s']:.2f} | "
                   f"{r['first_step_s']:.4f} | {r['mean_step_s']:.4f} | {r['max_step_s']:.4f} | "
+                  f"{r['first_cpu_s']:.3f} | {r['max_cpu_s']:.3f} | "
                   f"{r['throughput']:.2f} | {r['goals']} | {r['collisions']} | "
                   f"{r['peak_mib']:.0f} | {r['load']:.2f} |", flush=True)
     print(f"load average at end: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
