@@ -126,6 +126,22 @@ def test_a_changed_goal_replans_that_agent_only_from_its_cell():
     assert guide.moves(grid.neighbors, np.array([2]), np.array([0]))[0] == -1
 
 
+def test_release_drops_the_guide_move_until_the_goal_changes():
+    grid = GridMap.from_passable(np.ones((1, 8), dtype=bool))
+    guide = GuidePaths(1, grid.num_cells, seed=0, release_after=3)
+    row, cell = np.array([0]), np.array([0])
+    guide.update(grid.neighbors, grid.distance_matrix([7]), row, cell, np.array([7]))
+    assert guide.moves(grid.neighbors, row, cell)[0] == 4   # right, along the row
+    for d in (7, 7, 6, 6, 6, 6):   # a new minimum at the third step, then three without one
+        assert guide.moves(grid.neighbors, row, cell)[0] == 4
+        guide.observe(row, np.array([d]))
+    assert guide.moves(grid.neighbors, row, cell)[0] == -1 and guide.released[0]
+    guide.observe(row, np.array([0]))     # on the goal: counted afresh, but still released
+    assert guide.released[0]
+    guide.update(grid.neighbors, grid.distance_matrix([5]), row, np.array([7]), np.array([5]))
+    assert not guide.released[0] and guide.moves(grid.neighbors, row, np.array([7]))[0] == 3
+
+
 def test_greedy_shield_with_guide_equals_pibt_guide(data_dir):
     """The shield with greedy scores and guide paths is pibt:guide=true, step for step; with
     the guide off it stays PIBTPolicy (tests/test_shield.py)."""
@@ -150,7 +166,11 @@ def test_guide_specs():
     pol = make_policy("learned:guide=true:guide_weight=2")
     assert pol.guide and pol.guide_weight == 2.0
     assert make_policy("learned:guide=true").guide_weight == float("inf")
-    assert not make_policy("learned").guide
+    assert make_policy("learned").guide and not make_policy("learned:guide=false").guide
+    assert make_policy("learned:guide=true:guide_release=16").guide_release == 16
+    assert make_policy("pibt:guide=true:guide_release=16").release_after == 16
+    with pytest.raises(MapfEnvError):
+        make_policy("pibt:guide_release=16")
     with pytest.raises(MapfEnvError):
         make_policy("pibt:guide=true:lanes=2")
     with pytest.raises(MapfEnvError):

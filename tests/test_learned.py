@@ -99,7 +99,9 @@ def test_factory_specs(tmp_path):
     assert make_policy(f"learned:model={path}:team_fallback_after=0").team_fallback_after == 0
     shipped = make_policy("learned")  # the bundled card's shield settings
     assert (shipped.heuristic_weight, shipped.fallback_after, shipped.team_fallback_after) == (
-        3.0, 8, 4)
+        10.0, 8, 4)
+    assert shipped.guide and shipped.guide_weight == float("inf") and shipped.guide_release == 16
+    assert not make_policy(f"learned:model={path}").guide   # a card without guide entries
     assert make_policy(f"learned:model={path}:swap=false").swap is False
     plain = make_policy(f"learned:model={path}:shield=none")
     assert isinstance(plain, LearnedPolicy) and plain.name == "learned:shield=none"

@@ -60,9 +60,9 @@ def _random_instance(seed: int, size: int, agents: int, walls: float) -> Instanc
        walls=st.sampled_from([0.0, 0.15, 0.3]), swap=st.booleans(), ties=st.booleans(),
        weight=st.sampled_from([0.0, 1.0]), fallback=st.sampled_from([0, 2]),
        team=st.sampled_from([0, 1, 4]),
-       guide=st.sampled_from([None, float("inf"), 0.5]))
+       guide=st.sampled_from([None, float("inf"), 0.5]), release=st.sampled_from([0, 3]))
 def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties, weight,
-                                           fallback, team, guide):
+                                           fallback, team, guide, release):
     inst = _random_instance(seed, size, agents, walls)
     env = parallel_env(inst.grid, None, num_agents=inst.num_agents, max_cycles=12,
                        observations=False)
@@ -70,7 +70,8 @@ def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties
     # guide: None = off, else the guide weight (guide paths, mapf_env.policies.guide)
     policy = ShieldedPolicy(FixedScores(seed, ties), swap=swap, heuristic_weight=weight,
                             fallback_after=fallback, team_fallback_after=team,
-                            guide=guide is not None, guide_weight=guide or 0.0)
+                            guide=guide is not None, guide_weight=guide or 0.0,
+                            guide_release=release)
     policy.reset(env, seed=0)
     base = env.unwrapped
     neighbors = inst.grid.neighbors

@@ -8,7 +8,7 @@
   one PIBT step per env step with priorities kept across steps (``ExpertPolicy("pibt")`` would
   rerun a whole PIBT plan every step); ``"pibt:lanes=2"`` ->
   :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way corridor costs);
-  ``"pibt:guide=true"`` (option ``guide_margin``) ->
+  ``"pibt:guide=true"`` (options ``guide_margin``, ``guide_release``) ->
   :class:`~mapf_env.policies.guide.GuidePIBTPolicy` (lacam3's guide paths, preferred first);
 * ``"learned"`` -> the bundled learned model run through the collision shield
   (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
@@ -79,7 +79,7 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         from mapf_env.policies.pibt import PIBTPolicy
 
         unknown = sorted(set(options) | set(planner_options))
-        known = ("swap", "fill_budget", "lanes", "guide", "guide_margin")
+        known = ("swap", "fill_budget", "lanes", "guide", "guide_margin", "guide_release")
         unknown = [k for k in unknown if k not in known]
         if unknown:
             raise MapfEnvError(f"expected options of policy 'pibt' among {sorted(known)}, "
@@ -93,9 +93,12 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
                 raise MapfEnvError("expected 'guide' without 'lanes' or 'fill_budget' for "
                                    "policy 'pibt'")
             return GuidePIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
-                                   name=str(spec), margin=int(merged.get("guide_margin", 10)))
-        if merged.get("guide", False) is not False or "guide_margin" in merged:
-            raise MapfEnvError(f"expected pibt:guide=true with guide_margin, found {spec!r}")
+                                   name=str(spec), margin=int(merged.get("guide_margin", 10)),
+                                   release_after=int(merged.get("guide_release", 0)))
+        if merged.get("guide", False) is not False or {"guide_margin", "guide_release"} & set(
+                merged):
+            raise MapfEnvError(f"expected pibt:guide=true with guide_margin or guide_release, "
+                               f"found {spec!r}")
         if "lanes" in merged:
             from mapf_env.policies.lanes import LanePIBTPolicy
 

@@ -20,6 +20,13 @@ Rules (pinned by ``tests/test_guide.py``):
   last cell has one guide move: the action to the next cell of the path. Off the path, or at its
   end, it has none (its preferences are unchanged). An agent pushed off its path and back onto
   any of its cells resumes from there (a guide path never visits a cell twice).
+* **Release** (``release_after = R > 0``; default 0: never): an agent whose distance to its
+  goal has not reached a new minimum for ``R`` steps (waiting and oscillating count, on its goal
+  resets the count) loses its guide move until its goal changes. Following a guide path never
+  stalls that long when ``R > margin`` (a path at most ``margin`` longer than shortest has at
+  most ``margin`` steps without a new minimum), so only a livelock around the path releases it:
+  two agents whose guide paths run through each other's goals in a one-cell dead end, as
+  measured on POGEMA's map (docs/rl.md).
 * **Combining** (:func:`apply_guide`): with ``weight = inf`` (the default) the guide move ranks
   first and every other move keeps its order, which is what ``Scatter.apply`` does inside
   LaCAM's PIBT. With a finite ``weight`` the guide move's score is raised by ``weight``; on
@@ -59,11 +66,12 @@ class GuidePaths:
             policy's tie-breaking noise as it was).
         time_limit: seconds one :meth:`update` may spend planning (None: no limit); when it
             runs out the agents not yet planned have no guide path until their goal changes.
+        release_after: the release rule of the module docstring (0: never).
     """
 
     def __init__(self, num_rows: int, num_cells: int, *, margin: int = 10,
                  max_passes: int = 10, seed: int | None = None,
-                 time_limit: float | None = None) -> None:
+                 time_limit: float | None = None, release_after: int = 0) -> None:
         if int(margin) < 0:
             raise MapfEnvError(f"expected a guide margin >= 0, found {margin!r}")
         self.num_cells = int(num_cells)
@@ -74,6 +82,10 @@ class GuidePaths:
         self.time_limit = time_limit
         self.rng = np.random.default_rng(seed)
         self.goals = np.full(int(num_rows), -1, dtype=np.int64)
+        self.release_after = int(release_after)
+        self._best = np.full(int(num_rows), np.iinfo(np.int64).max, dtype=np.int64)
+        self._stalled = np.zeros(int(num_rows), dtype=np.int64)
+        self.released = np.zeros(int(num_rows), dtype=bool)
         self.keys = np.zeros(0, dtype=np.int64)   # sorted row * cells + cell
         self.vals = np.zeros(0, dtype=np.int32)   # the next cell on that row's path
         self.last_plan_s = 0.0
@@ -107,6 +119,9 @@ class GuidePaths:
         order = np.argsort(keys, kind="stable")
         self.keys, self.vals = keys[order], vals[order]
         self.goals[who] = goals[changed]
+        self._best[who] = np.iinfo(np.int64).max
+        self._stalled[who] = 0
+        self.released[who] = False
         self.planned += int(changed.size)
         self.last_plan_s = time.perf_counter() - start
         return int(changed.size)
@@ -122,9 +137,23 @@ class GuidePaths:
         out[hit] = self.vals[at[hit]]
         return out
 
+    def observe(self, rows: np.ndarray, togo: np.ndarray) -> None:
+        """Count one step of the release rule; ``togo``: each agent's distance to its goal."""
+        if self.release_after <= 0:
+            return
+        rows = np.asarray(rows, dtype=np.int64)
+        d = np.asarray(togo, dtype=np.int64)
+        better = d < self._best[rows]
+        self._best[rows] = np.minimum(d, self._best[rows])
+        stalled = np.where(better | (d == 0), 0, self._stalled[rows] + 1)
+        self._stalled[rows] = stalled
+        self.released[rows[stalled >= self.release_after]] = True
+
     def moves(self, neighbors: np.ndarray, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
-        """``(B,)`` int64: each agent's guide move (action 1-4), -1 where it has none."""
+        """``(B,)`` int64: each agent's guide move (action 1-4), -1 where it has none (off its
+        path, at its end, or released)."""
         nxt = self.next_cells(rows, cells)
+        nxt[self.released[np.asarray(rows, dtype=np.int64)]] = -1
         table = neighbors[np.asarray(cells, dtype=np.int64)]
         match = (table == nxt[:, None]) & (nxt[:, None] >= 0)
         match[:, 0] = False
@@ -176,9 +205,10 @@ class GuidePIBTPolicy(PIBTPolicy):
     of LaCAM's first PIBT rollout run one step at a time."""
 
     def __init__(self, *, swap: bool = True, seed: int | None = None, name: str | None = None,
-                 margin: int = 10) -> None:
+                 margin: int = 10, release_after: int = 0) -> None:
         super().__init__(swap=swap, seed=seed, name=name or "pibt:guide=true")
         self.margin = int(margin)
+        self.release_after = int(release_after)
         self._guide_seed = seed
         self.guide: GuidePaths | None = None
 
@@ -193,11 +223,13 @@ class GuidePIBTPolicy(PIBTPolicy):
         neighbors = self._grid.neighbors
         if self.guide is None:
             self.guide = GuidePaths(len(self._agents), neighbors.shape[0], margin=self.margin,
-                                    seed=self._guide_seed)
+                                    seed=self._guide_seed, release_after=self.release_after)
         # an agent still waiting for its distance row (PIBTPolicy's fill budget: the zero row)
         # is planned at the first step that has its row
         ready = np.flatnonzero(dist_rows != getattr(dist, "zero_row", -1))
         self.guide.update(neighbors, dist, rows[ready], cells[ready], goals[ready],
                           dist_rows=dist_rows[ready])
+        if self.release_after > 0:
+            self.guide.observe(rows[ready], dist.lookup(dist_rows[ready], cells[ready]))
         apply_guide(prefs, self.guide.moves(neighbors, rows, cells))
         return prefs, dist, dist_rows

@@ -122,12 +122,13 @@ def make_learned_lacam(scorer: MLPScorer, options: dict[str, Any], card: dict[st
                        seed: int | None = None, time_limit: float = 60.0) -> ExpertPolicy:
     """``make_policy("learned:shield=lacam")`` (module docstring).
 
-    Options: ``heuristic_weight`` (default: the card's shield weight, else 3), LaCAM's
+    Options: ``heuristic_weight`` (default: the card's ``lacam`` weight, else its shield
+    weight, else 3), LaCAM's
     ``scatter`` (default true), ``polish`` (default 40 LNS steps on the first solution), ``swap``
     (default true), ``time_limit`` (seconds per planning call; default the caller's) and
     ``revisit`` (``distance``, default, or ``model``: the ranking on a node LaCAM returns to).
     """
-    shipped = card.get("shield", {})
+    shipped = {**card.get("shield", {}), **card.get("lacam", {})}
     weight = float(options.get("heuristic_weight", shipped.get("heuristic_weight", 3.0)))
     planner = LaCAM(swap=bool(options.get("swap", True)),
                     scatter=bool(options.get("scatter", True)),

@@ -19,7 +19,8 @@ __all__ = ["LEARNED_OPTIONS", "make_learned"]
 #: Options of the ``learned`` spec (``make_policy("learned:shield=none:temperature=0.5")``).
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
                    "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
-                   "revisit", "guide", "guide_weight", "guide_margin")
+                   "revisit", "guide", "guide_weight", "guide_margin",
+                   "guide_release")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None,
@@ -33,7 +34,7 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     ``heuristic_weight`` and ``fallback_after`` (the shield's distance term and stall
     fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
     default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding),
-    ``guide``, ``guide_weight`` and ``guide_margin`` (the shield's guide paths,
+    ``guide``, ``guide_weight``, ``guide_margin`` and ``guide_release`` (the shield's guide paths,
     :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry, else off).
     """
     unknown = sorted(set(options) - set(LEARNED_OPTIONS))
@@ -46,6 +47,10 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     lacam_only = sorted({"scatter", "polish", "time_limit", "revisit"} & set(options))
     if lacam_only and shield != "lacam":
         raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
+    guide_only = sorted({"guide", "guide_weight", "guide_margin", "guide_release"}
+                        & set(options))
+    if guide_only and shield != "pibt":
+        raise MapfEnvError(f"expected options {guide_only} only with learned:shield=pibt")
     path = Path(options.get("model") or bundled_model_path())
     card: dict[str, Any] = {}
     if card_path(path).is_file():
@@ -69,8 +74,10 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
         raise MapfEnvError(f"expected learned:guide=true or false, found {guide!r}")
     guide_weight = float(options.get("guide_weight", shipped.get("guide_weight", "inf")))
     margin = int(options.get("guide_margin", shipped.get("guide_margin", 10)))
+    release = int(options.get("guide_release", shipped.get("guide_release", 0)))
     swap = bool(options.get("swap", True))
     return ShieldedPolicy(policy, swap=swap, heuristic_weight=float(weight),
                           fallback_after=int(fallback), team_fallback_after=int(team),
                           guide=guide, guide_weight=guide_weight, guide_margin=margin,
+                          guide_release=release,
                           name=name if swap else "learned:swap=false")

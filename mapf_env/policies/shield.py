@@ -32,7 +32,8 @@ kernel of :mod:`mapf_env.planners.pibt`:
   an agent standing on its guide path has its guide move raised after all of the above (the
   distance term and both fallbacks): to the top with ``guide_weight = inf`` (default), by
   ``guide_weight`` otherwise. Off the path the ranking is unchanged, so the fallbacks act on
-  the agents off their paths.
+  the agents off their paths. ``guide_release = R``: an agent that has not come closer to its
+  goal than ever before for ``R`` steps loses its guide move until its goal changes.
 * **Swap** (``swap=True``, default): lacam3's swap operation for head-on meetings in one-cell
   corridors (the kernel's docstring); it reads the agents' distances to their goals, which the
   shield keeps one BFS row per agent (refilled when a goal changes).
@@ -113,13 +114,17 @@ class ShieldedPolicy:
         guide: guide paths (module docstring; default False).
         guide_weight: how much an agent's guide move is raised (default inf: to the top).
         guide_margin: guide paths are at most this much longer than shortest (default 10).
+        guide_release: an agent whose distance has not reached a new minimum for this many
+            steps loses its guide move until its goal changes (default 0: never;
+            :class:`~mapf_env.policies.guide.GuidePaths`).
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
     def __init__(self, scorer: Any, *, swap: bool = True, heuristic_weight: float = 0.0,
                  fallback_after: int = 0, team_fallback_after: int = 0,
                  guide: bool = False, guide_weight: float = float("inf"),
-                 guide_margin: int = 10, name: str | None = None) -> None:
+                 guide_margin: int = 10, guide_release: int = 0,
+                 name: str | None = None) -> None:
         self.scorer = scorer
         self.swap = bool(swap)
         self.heuristic_weight = float(heuristic_weight)
@@ -128,6 +133,7 @@ class ShieldedPolicy:
         self.guide = bool(guide)
         self.guide_weight = float(guide_weight)
         self.guide_margin = int(guide_margin)
+        self.guide_release = int(guide_release)
         self.guide_paths: GuidePaths | None = None
         base_name = str(getattr(scorer, "name", "policy"))
         self.name = name or f"{base_name.split(':')[0]}+shield" + ("" if swap else ":swap=false")
@@ -167,7 +173,8 @@ class ShieldedPolicy:
         self._team_best = np.iinfo(np.int64).max
         self._team_stalled = 0
         self.guide_paths = (GuidePaths(n, grid.num_cells, margin=self.guide_margin,
-                                       seed=self._seed) if self.guide else None)
+                                       seed=self._seed, release_after=self.guide_release)
+                            if self.guide else None)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
         changed = np.flatnonzero(self._goals[rows] != goals).tolist()
@@ -261,6 +268,7 @@ class ShieldedPolicy:
         guide_s = 0.0
         if self.guide_paths is not None:
             self.guide_paths.update(neighbors, self._dist, rows, cells, instance.goals)
+            self.guide_paths.observe(rows, self._dist[rows, cells])
             guide_s = self.guide_paths.last_plan_s
             # for every agent on its path, fallen back or not: with the fallen-back agents
             # ranking by distance instead, soc/lb rose from 1.120 / 1.207 to 1.180 / 1.282 at
