@@ -113,11 +113,13 @@ class GuidePaths:
                           margin=self.margin, rng=self.rng, deadline=deadline,
                           max_passes=self.max_passes)
         new_keys, new_vals = _read_paths(scatter, neighbors, who, at, self.num_cells)
+        # drop the replanned agents' old entries and merge the new ones in (the kept entries
+        # stay sorted: only the new ones are sorted, then inserted)
         keep = ~np.isin(self.keys // self.num_cells, who)
-        keys = np.concatenate([self.keys[keep], new_keys])
-        vals = np.concatenate([self.vals[keep], new_vals])
-        order = np.argsort(keys, kind="stable")
-        self.keys, self.vals = keys[order], vals[order]
+        order = np.argsort(new_keys)
+        at_keys = np.searchsorted(self.keys[keep], new_keys[order])
+        self.keys = np.insert(self.keys[keep], at_keys, new_keys[order])
+        self.vals = np.insert(self.vals[keep], at_keys, new_vals[order])
         self.goals[who] = goals[changed]
         self._best[who] = np.iinfo(np.int64).max
         self._stalled[who] = 0
