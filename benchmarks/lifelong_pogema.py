@@ -145,6 +145,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chart", help="write a throughput-over-steps chart (largest count)")
     parser.add_argument("--chart-counts", help="write a mean-throughput-per-agent-count chart "
                                                "(ours, the published means, the free-flow bound)")
+    parser.add_argument("--extra-json", help="an earlier run's --json: its policies that this "
+                                             "run does not rerun join the table and the chart "
+                                             "(same seeds and counts required)")
+    parser.add_argument("--extra-policies", nargs="+",
+                        help="only these policies from --extra-json (default: all not rerun)")
     args = parser.parse_args(argv)
 
     folder = data_dir(args.data)
@@ -179,6 +184,18 @@ def main(argv: list[str] | None = None) -> int:
                   f"{np.mean([r[1] for r in rows]):.2f} s/episode, max "
                   f"{max(r[1] for r in rows):.2f} s, failed calls {sum(r[2] for r in rows)}, "
                   f"collisions {sum(r[3] for r in rows)}", flush=True)
+
+    if args.extra_json:
+        earlier = json.loads(Path(args.extra_json).read_text())
+        if earlier["seeds"] != args.seeds or earlier.get("layout") != args.layout:
+            raise SystemExit(f"{args.extra_json}: expected {args.seeds} seeds, {args.layout} "
+                             f"layout; found {earlier['seeds']}, {earlier.get('layout')}")
+        for spec, per_count in earlier["policies"].items():
+            wanted = args.extra_policies is None or spec in args.extra_policies
+            if wanted and spec not in specs and all(str(n) in per_count for n in args.agents):
+                results["policies"][spec] = {n: per_count[str(n)] for n in args.agents}
+                specs.append(spec)
+                print(f"{spec}: from {args.extra_json}")
 
     print(f"\nmean throughput over the first {args.seeds} seeds (POGEMA lifelong warehouse, "
           f"{STEPS} steps); published: 128 seeds of POGEMA's earlier instances\n")

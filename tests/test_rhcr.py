@@ -152,7 +152,7 @@ def test_fallback_options_checked():
     with pytest.raises(PlannerError):
         RHCRPolicy(fallback_steps=8, fallback_cap=4)
     assert RHCRPolicy().planner.max_hl_nodes == 300
-    assert RHCRPolicy().planner.window == 10 and RHCRPolicy().period == 5
+    assert RHCRPolicy().planner.window == 20 and RHCRPolicy().period == 5
     assert RHCRPolicy(max_hl_nodes=None).planner.max_hl_nodes is None
 
 
@@ -176,6 +176,7 @@ class _SeqRecorder(RHCRPolicy):
     def __init__(self, **kw):
         super().__init__(**kw)
         self.plans = []
+        self.lengths = []
         self.longest = 0
 
     def _call_sequences(self, instance, agents, info, sequences, ends):
@@ -186,6 +187,7 @@ class _SeqRecorder(RHCRPolicy):
         actions = super().act(env, observations)
         if self.last_info.plan_source == "new":
             self.plans.append((env.unwrapped.num_steps, self._plan.padded(0)))
+            self.lengths.append(int(self._plan.lengths.sum()))
         return actions
 
 
@@ -227,3 +229,41 @@ def test_upcoming_goals__repaired_plans_stay_conflict_free():
     rec = run_episode(env, policy, seed=5)
     assert policy.repairs > 0 and rec.planner_failures == 0
     assert sum(s.collisions for s in rec.steps) == 0
+
+
+def test_lanes_auto__only_on_crowded_maps():
+    from mapf_env.maps.scenarios import generate_instance
+
+    grid = mapf_env.maps.random_map(20, 20, 0.1, seed=0)
+    free = int(np.count_nonzero(grid.neighbors[:, 0] >= 0))
+    policy = RHCRPolicy()   # lanes=2, plan_lanes="auto", crowded=0.04
+    few = int(np.ceil(0.04 * free)) - 1
+    assert policy._penalty(generate_instance(grid, few, seed=0)) is None
+    assert policy._penalty(generate_instance(grid, few + 1, seed=0)) == 2
+    assert RHCRPolicy(plan_lanes=0)._penalty(generate_instance(grid, 100, seed=0)) is None
+    assert RHCRPolicy(plan_lanes=3)._penalty(generate_instance(grid, 2, seed=0)) == 3
+    assert RHCRPolicy(lanes=0).plan_lanes is None and RHCRPolicy(lanes=0)._pibt is not None
+    with pytest.raises(PlannerError):
+        RHCRPolicy(plan_lanes="often")
+    with pytest.raises(PlannerError):
+        RHCRPolicy(restarts=-1)
+
+
+@pytest.mark.parametrize("selection", ["first", "earliest"])
+def test_restarts_and_conflict_selection__plans_stay_conflict_free(selection):
+    from mapf_env.envs.tasks import generate_tasks
+
+    grid = mapf_env.maps.warehouse("2-2-3-1-1")
+    tasks = generate_tasks(grid, 16, 40, source="warehouse", seed=3)
+    env = mapf_env.parallel_env(grid, None, tasks=tasks, task_mode="lifelong", max_cycles=40)
+    first = {}
+    for restarts in (0, 3):
+        policy = _SeqRecorder(window=6, period=3, restarts=restarts, seed=1,
+                              conflict_selection=selection)
+        rec = run_episode(env, policy, seed=3)
+        assert sum(s.collisions for s in rec.steps) == 0 and policy.plans[0][0] == 0
+        first[restarts] = policy.lengths[0]
+    assert first[3] <= first[0]   # the first call sees the same instance: never worse
+    again = _SeqRecorder(window=6, period=3, restarts=3, seed=1, conflict_selection=selection)
+    run_episode(env, again, seed=3)
+    assert again.plans[0][1].tolist() == policy.plans[0][1].tolist()   # seeded: reproducible

@@ -16,7 +16,9 @@ first. Every node's collision list is exactly the set of colliding pairs, none o
 Conflict choice and node order follow the authors' C++ code (github.com/Jiaoyang-Li/PBS): the
 collisions of a node are kept in a list; the root lists all colliding pairs in agent order, and
 every replanned agent appends its new collisions; PBS expands the *last* one (option
-``conflict_selection="latest"``). ``"earliest"`` picks the collision that happens first in time.
+``conflict_selection="latest"``). ``"earliest"`` picks the collision that happens first in time;
+``"first"`` the front of the list (the oldest collision still unresolved), as the PBS inside the
+authors' RHCR code (``PBS::choose_conflict``, also in POGEMA-benchmark's copy) does.
 
 Completeness and status semantics: PBS is incomplete - some solvable instances have no solution
 that a (partial) priority ordering reaches, e.g. two agents that must make room for each other.
@@ -54,7 +56,7 @@ from mapf_env.planners.sipp_chain import ChainSIPP
 
 __all__ = ["PBS"]
 
-_SELECTIONS = ("latest", "earliest")
+_SELECTIONS = ("latest", "earliest", "first")
 
 
 class PBS:
@@ -62,7 +64,7 @@ class PBS:
 
     Args:
         conflict_selection: ``"latest"`` (the collision found last, as the C++ code) or
-            ``"earliest"`` (the one earliest in time).
+            ``"earliest"`` (the one earliest in time) or ``"first"`` (the oldest in the list).
         max_hl_nodes: expand at most this many priority-tree nodes, then stop with
             ``"node_limit"`` (None: no limit besides time).
         max_ll_nodes: generated-node budget of each SIPP call (bounds memory).
@@ -293,6 +295,8 @@ class _Search:
         paths, conflicts, _ = node.live()
         if self.planner.conflict_selection == "latest":
             return conflicts[-1]
+        if self.planner.conflict_selection == "first":
+            return conflicts[0]
         return min(conflicts, key=lambda c: _first_collision(paths[c[0]], paths[c[1]]))
 
     def run(self) -> PlanResult:

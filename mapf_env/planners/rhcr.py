@@ -19,9 +19,11 @@ rests there in the plan); :meth:`RHCR.solve_sequences` plans each agent through 
 upcoming goals, as the paper and POGEMA-benchmark's C++ do (which goals: the policy's rule,
 :mod:`mapf_env.policies.rhcr`). No dummy paths or guide paths.
 
-Driving the env: ``make_policy("rhcr")`` gives an :class:`~mapf_env.policies.ExpertPolicy` with
-``replan="periodic"``: a new plan every ``period`` steps, or earlier when the positions leave
-the plan; options ``"rhcr:window=10:period=5"``.
+Driving the env: ``make_policy("rhcr")`` gives :class:`~mapf_env.policies.rhcr.RHCRPolicy`: a
+new plan every ``period`` steps (or earlier when the positions leave the plan) through each
+agent's upcoming goals, steered along one-way lanes on crowded maps; options
+``"rhcr:window=10:period=5"``. ``ExpertPolicy(RHCR(), replan="periodic")`` is the plain
+periodic expert to current goals.
 """
 
 from __future__ import annotations

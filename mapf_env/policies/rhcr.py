@@ -22,9 +22,14 @@ collisions for ``w`` steps (``window``). Three things decide how well it does in
   :mod:`mapf_env.policies.lanes` as its heuristic: a move against a through corridor's
   direction counts ``1 + k`` there, so the search prefers paths along the lanes and opposite
   flows use different corridors (paths need not be shortest; they stay collision-free within
-  the window). The fallback below is the lane PIBT. ``plan_lanes`` sets the heuristic's
-  penalty alone; ``lanes=0`` gives BFS distances and plain PIBT. On maps without through
-  corridors the lane costs are the distances.
+  the window). The fallback below is the lane PIBT. Lanes pay where opposite flows meet and
+  cost detours where they do not, so by default (``plan_lanes="auto"``) the heuristic uses
+  them only on a crowded map, at least ``crowded`` (0.04) agents per free cell, and BFS
+  distances below that (on POGEMA's warehouse, 1,278 free cells: lanes from 52 agents on;
+  the threshold lies between the measured 32 agents, where lanes lost 0.02 goals per step,
+  and 64, where they gained 0.1; docs/lifelong.md). ``plan_lanes=k`` fixes the heuristic's
+  penalty; ``lanes=0`` gives BFS distances and plain PIBT. On maps without through corridors
+  the lane costs are the distances.
 * **Repair.** On a step without a full replan, every agent that has visited all the goals of
   its plan and has a new one gets a new path at once (through its next goals, as above) that
   avoids the rest of all other agents' planned paths within the rest of the window (``window -
@@ -64,6 +69,7 @@ import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
+from mapf_env.planners.base import PlanResult
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, PathTable
 from mapf_env.planners.rhcr import RHCR
 from mapf_env.planners.sipp import SIPP
@@ -79,7 +85,9 @@ class RHCRPolicy(ExpertPolicy):
     """RHCR through the env (module docstring).
 
     Args:
-        window, period: RHCR's ``w`` and ``h`` (:class:`~mapf_env.planners.rhcr.RHCR`).
+        window, period: RHCR's ``w`` and ``h`` (:class:`~mapf_env.planners.rhcr.RHCR`;
+            default 20 and 5: POGEMA-benchmark ran w = 10, but w = 20 measured better at every
+            agent count of its warehouse protocol, docs/lifelong.md).
         repair: plan agents with new goals between replanning steps (default True).
         fallback: ``"pibt"`` (default) or ``"wait"``: what drives the agents after a failed
             replanning call (module docstring).
@@ -92,8 +100,12 @@ class RHCRPolicy(ExpertPolicy):
         lookahead: plan through the upcoming goals while their Manhattan length from the
             agent is at most this (default ``period``, POGEMA-benchmark's rule); 0: current
             goals only (module docstring).
-        plan_lanes: the lane penalty of the low level's heuristic (default ``lanes``; 0: BFS
-            distances, the earliest paths).
+        plan_lanes: the lane penalty of the low level's heuristic: ``"auto"`` (default):
+            ``lanes`` when the map is crowded (agents per free cell at least ``crowded``,
+            default 0.04), else 0; an int: always that; 0: BFS distances, the earliest paths.
+        restarts: more PBS calls per replanning step with the agents in random orders (seeded
+            by ``seed`` / the episode seed); the plan with the smallest sum of path lengths
+            wins (default 3).
         time_limit, seed, name: as :class:`ExpertPolicy`.
         **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options
             (``max_hl_nodes``, ``conflict_selection``, ``max_ll_nodes``).
@@ -103,10 +115,11 @@ class RHCRPolicy(ExpertPolicy):
         fallback_steps_taken: steps driven by the fallback in the current episode.
     """
 
-    def __init__(self, *, window: int = 10, period: int = 5, repair: bool = True,
+    def __init__(self, *, window: int = 20, period: int = 5, repair: bool = True,
                  fallback: str = "pibt", fallback_steps: int | None = None,
                  fallback_cap: int = 64, max_hl_nodes: int | None = 300, lanes: int | None = 2,
-                 lookahead: int | None = None, plan_lanes: int | None = None, time_limit: float = 60.0, seed: int | None = None,
+                 lookahead: int | None = None, plan_lanes: int | str | None = "auto",
+                 crowded: float = 0.04, restarts: int = 3, time_limit: float = 60.0, seed: int | None = None,
                  name: str | None = None, **pbs_options: Any) -> None:
         super().__init__(RHCR(window=window, period=period, max_hl_nodes=max_hl_nodes,
                               **pbs_options), replan="periodic",
@@ -127,16 +140,26 @@ class RHCRPolicy(ExpertPolicy):
         if isinstance(horizon, bool) or int(horizon) < 0:
             raise PlannerError(f"expected lookahead >= 0 or None, found {lookahead!r}")
         self.lookahead = int(horizon)
-        for label, value in (("lanes", lanes), ("plan_lanes", plan_lanes)):
-            if value is not None and (isinstance(value, bool) or int(value) < 0):
+        auto = plan_lanes == "auto"
+        for label, value in (("lanes", lanes), ("plan_lanes", None if auto else plan_lanes),
+                             ("restarts", restarts)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 0):
                 raise PlannerError(f"expected {label} >= 0 or None, found {value!r}")
+        if not 0.0 <= float(crowded) <= 1.0:
+            raise PlannerError(f"expected 0 <= crowded <= 1, found {crowded!r}")
         lanes = int(lanes) if lanes else None   # 0: no lanes
-        plan = lanes if plan_lanes is None else int(plan_lanes)
         self.lanes = lanes
+        self.auto_lanes = auto and lanes is not None
+        plan = lanes if auto or plan_lanes is None else int(cast(int, plan_lanes))
         self.plan_lanes = plan or None
+        self.crowded = float(crowded)
+        self.restarts = int(restarts)
         self._distances: DistanceCache | None = None
+        self._distances_key: tuple[int, int | None] | None = None
         self._env: Any = None
         self._plan_end = np.zeros(0, dtype=np.int64)   # cursor once a plan's goals are visited
+        self._rng = np.random.default_rng(seed)
         self._pibt: PIBTPolicy | None = None
         if fallback == "pibt" and lanes is not None:
             from mapf_env.policies.lanes import LanePIBTPolicy
@@ -161,6 +184,7 @@ class RHCRPolicy(ExpertPolicy):
         self._streak = 0
         self._plan_end = np.zeros(0, dtype=np.int64)
         self._env = env
+        self._rng = np.random.default_rng(self.seed if self.seed is not None else seed)
 
     def _needs_plan(self, instance: Instance) -> bool:
         plan = self._plan
@@ -209,6 +233,8 @@ class RHCRPolicy(ExpertPolicy):
         start = time.perf_counter()
         result = planner.solve_sequences(instance, sequences, time_limit=self.time_limit,
                                          distances=self._cache(instance))
+        if result.solved and self.restarts:
+            result = self._restart(instance, sequences, result, start)
         self.calls += 1
         info.planner_called = True
         info.planner_status = str(result.status)
@@ -231,19 +257,56 @@ class RHCRPolicy(ExpertPolicy):
         self._step = 0
         info.plan_source = "wait"
 
+    def _restart(self, instance: Instance, sequences: list[np.ndarray], best: PlanResult,
+                 start: float) -> PlanResult:
+        """``restarts`` more PBS calls with the agents in random orders (the root plans them
+        in order, each avoiding the earlier ones where that costs nothing); the solution with
+        the smallest sum of path lengths wins (ties: the earlier one)."""
+        planner = cast(RHCR, self.planner)
+        cost = sum(len(p) for p in best.paths)
+        for _ in range(self.restarts):
+            left = self.time_limit - (time.perf_counter() - start)
+            if left <= 0:
+                break
+            perm = self._rng.permutation(instance.num_agents)
+            shuffled = Instance.trusted(instance.grid, instance.starts[perm],
+                                        instance.goals[perm])
+            other = planner.solve_sequences(shuffled, [sequences[i] for i in perm],
+                                            time_limit=left, distances=self._cache(instance))
+            if not other.solved or sum(len(p) for p in other.paths) >= cost:
+                continue
+            paths: list[np.ndarray] = [other.paths[0]] * len(perm)
+            for k, i in enumerate(perm.tolist()):
+                paths[i] = other.paths[k]
+            cost = sum(len(p) for p in paths)
+            best = PlanResult(other.status, paths, other.stats)
+        return best
+
+    def _penalty(self, instance: Instance) -> int | None:
+        """The heuristic's lane penalty for this instance: ``plan_lanes``, or with
+        ``plan_lanes="auto"`` the ``lanes`` penalty only when the map is crowded (agents per
+        free cell at least ``crowded``)."""
+        if not self.auto_lanes:
+            return self.plan_lanes
+        free = int(np.count_nonzero(instance.grid.neighbors[:, 0] >= 0))
+        return self.lanes if instance.num_agents >= self.crowded * free else None
+
     def _cache(self, instance: Instance) -> DistanceCache:
-        """The low level's cost-to-go rows: BFS, or lane costs with ``plan_lanes``."""
+        """The low level's cost-to-go rows: BFS, or lane costs (:meth:`_penalty`)."""
         grid = instance.grid
-        if self._distances is None or self._distances.grid is not grid:
+        penalty = self._penalty(instance)
+        key = (id(grid), penalty)
+        if self._distances is None or self._distances_key != key:
             fill = None
-            if self.plan_lanes:
+            if penalty:
                 from mapf_env.policies.lanes import lane_costs, lane_distances
 
-                cost = lane_costs(grid, self.plan_lanes)
+                cost = lane_costs(grid, penalty)
 
                 def fill(cell: int) -> np.ndarray:
                     return lane_distances(grid, cost, np.array([cell]))[0]
             self._distances = DistanceCache(grid, fill)
+            self._distances_key = key
         return self._distances
 
     def _changed(self, instance: Instance) -> np.ndarray:
