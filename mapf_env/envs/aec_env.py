@@ -27,12 +27,14 @@ side by side and compares every ``last()``, ``agents``, ``agent_selection``, ``r
   no agents left warns and does nothing.
 
 ``unwrapped`` is this env; the core's read-outs (``instance()``, ``grid``, ``positions``,
-``at_goal``, ``num_steps``, ``max_cycles``, ``build_observations``, ...) are reachable on it
-directly and as ``env.parallel``.
+``at_goal``, ``num_steps``, ``max_cycles``, ``build_observations``, ...: every public name of
+:class:`~mapf_env.envs.parallel.MAPFParallelEnv` that ``AECEnv`` does not define, listed in
+``FORWARDED``) are reachable on it directly and as ``env.parallel``.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from typing import Any
 
@@ -44,9 +46,15 @@ from mapf_env.envs.parallel import MAPFParallelEnv
 from mapf_env.errors import InvalidActionError
 from mapf_env.types import NUM_ACTIONS
 
-#: Attributes that exist only after ``reset`` (reading them before raises AttributeError).
-_AFTER_RESET = frozenset({"rewards", "terminations", "truncations", "infos", "agent_selection",
-                          "agents", "_cumulative_rewards"})
+#: The AEC state that ``reset`` creates: each public name is a property over a private slot,
+#: which this module's per-turn code reads and writes directly. Reading one before ``reset``
+#: raises AttributeError, as PettingZoo's order-enforcing wrapper did. (Not ``__getattr__``:
+#: a class with one loses CPython's specialised attribute access on all its instances, which
+#: cost about a third of an AEC turn; nor class-level stand-ins shadowed by instance
+#: attributes, which slow every read of those names.)
+_STATE = {"agents": "_s_agents", "agent_selection": "_s_sel", "rewards": "_s_rewards",
+          "terminations": "_s_terms", "truncations": "_s_truncs", "infos": "_s_infos",
+          "_cumulative_rewards": "_s_cum"}
 
 
 class MAPFAECEnv(AECEnv):
@@ -79,15 +87,6 @@ class MAPFAECEnv(AECEnv):
     def action_space(self, agent: str):
         return self.parallel.action_space(agent)
 
-    def __getattr__(self, name: str) -> Any:
-        # only reached for names this object lacks: the AEC state before reset, or a read-out
-        # of the core (instance(), grid, positions, ...)
-        if name in _AFTER_RESET:
-            raise AttributeError(f"{name} cannot be accessed before reset")
-        if name.startswith("_") or name == "parallel":
-            raise AttributeError(name)
-        return getattr(self.parallel, name)
-
     @property
     def max_cycles(self) -> int:
         return self.parallel.max_cycles
@@ -114,6 +113,8 @@ class MAPFAECEnv(AECEnv):
         self._has_reset = self._has_updated = True
         self._observations, self.infos = self.parallel.reset(seed=seed, options=options)
         self.agents = self.parallel.agents[:]
+        self._rows: np.ndarray | None = None
+        self._acts: list[Any] = []
         self._start_cycle(self.agents)
         self.terminations = dict.fromkeys(self.agents, False)
         self.truncations = dict.fromkeys(self.agents, False)
@@ -121,18 +122,27 @@ class MAPFAECEnv(AECEnv):
         self._cumulative_rewards = dict.fromkeys(self.agents, 0)
         self._skip_agent_selection = None
         self._dead = 0
+        self._zero_rewards: dict[str, int] = {}
 
     def _start_cycle(self, order: list[str]) -> None:
         core = self.parallel
         self._order = order
-        # where the cycle's actions go in the core's buffer (None: every agent, in order)
-        self._rows = (None if len(order) == len(core.possible_agents) else
-                      np.fromiter(map(core._index.__getitem__, order), dtype=np.int64, count=len(order)))
-        self._acts = [0] * len(order)
-        self._last = len(order) - 1
+        n = len(order)
+        if n == len(core.possible_agents):   # every agent, in order: the usual cycle
+            if self._rows is not None or len(self._acts) != n:
+                self._rows = None
+                self._acts = [0] * n   # every turn overwrites its entry: reused
+                # struct packs a list of ints into the int64 buffer faster than numpy
+                # converts it (about 2x at 400 agents)
+                self._pack = struct.Struct(f"={n}q").pack_into
+        else:   # where the cycle's actions go in the core's buffer
+            self._rows = np.fromiter(map(core._index.__getitem__, order), dtype=np.int64,
+                                     count=n)
+            self._acts = [0] * n
+        self._last = n - 1
         self._turn = 0
         self._slow = True
-        self.agent_selection = order[0]
+        self._s_sel = order[0]
 
     def observe(self, agent: str) -> Any:
         if not self._has_reset:
@@ -140,17 +150,20 @@ class MAPFAECEnv(AECEnv):
         return self._observations[agent]
 
     def last(self, observe: bool = True) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        agent = self.agent_selection  # before reset: AttributeError, as under the wrapper
-        return (self._observations[agent] if observe else None, self._cumulative_rewards[agent],
-                self.terminations[agent], self.truncations[agent], self.infos[agent])
+        try:
+            agent = self._s_sel
+        except AttributeError:   # before reset, as under the wrapper
+            raise AttributeError("agent_selection cannot be accessed before reset") from None
+        return (self._observations[agent] if observe else None, self._s_cum[agent],
+                self._s_terms[agent], self._s_truncs[agent], self._s_infos[agent])
 
     def step(self, action: Any) -> None:
         if self._slow:
             self._step_slow(action)
             return
         self._has_updated = True
-        if action.__class__ is not int or not 0 <= action < NUM_ACTIONS:
-            action = self._check_action(self.agent_selection, action)
+        if action.__class__ is not int or not 0 <= action < 5:   # 5: NUM_ACTIONS
+            action = self._check_action(self._s_sel, action)
         turn = self._turn
         self._acts[turn] = action
         if turn == self._last:
@@ -158,7 +171,7 @@ class MAPFAECEnv(AECEnv):
             return
         turn += 1
         self._turn = turn
-        self.agent_selection = self._order[turn]
+        self._s_sel = self._order[turn]
 
     def _step_slow(self, action: Any) -> None:
         if not self._has_reset:
@@ -182,10 +195,14 @@ class MAPFAECEnv(AECEnv):
         if self._last == 0:
             self._end_cycle()
             return
-        self.rewards = dict.fromkeys(self.rewards, 0)
+        rewards = self.rewards
+        zero = self._zero_rewards
+        if len(zero) != len(rewards) or zero.keys() != rewards.keys():
+            zero = self._zero_rewards = dict.fromkeys(rewards, 0)
+        self.rewards = zero.copy()   # a copy is several times cheaper than fromkeys
         self._slow = False
         self._turn = 1
-        self.agent_selection = self._order[1]
+        self._s_sel = self._order[1]
 
     def _check_action(self, agent: str, action: Any) -> Any:
         if action is not None and self.parallel.action_space(agent).contains(action):
@@ -197,25 +214,25 @@ class MAPFAECEnv(AECEnv):
         core = self.parallel
         buf = core._actions[0]
         if self._rows is None:
-            buf[:] = self._acts
+            self._pack(buf, 0, *self._acts)
         else:   # agents removed earlier wait (they are inactive)
             buf[:] = 0
             buf[self._rows] = self._acts
         obs, rewards, terminations, truncations, infos = core._advance()
         self._observations = obs
-        self.terminations, self.truncations, self.infos = terminations, truncations, infos
-        self.rewards = rewards
-        self._cumulative_rewards = rewards.copy()
+        self._s_terms, self._s_truncs, self._s_infos = terminations, truncations, infos
+        self._s_rewards = rewards
+        self._s_cum = rewards.copy()
         live = core.agents
         if len(live) == len(obs):
-            self.agents = live[:]
+            agents = self._s_agents = live[:]
         else:  # the ended agents follow the live ones, sorted by name as parallel_to_aec does
             alive = set(live)
-            self.agents = live + sorted((a for a in obs if a not in alive), key=str)
+            agents = self._s_agents = live + sorted((a for a in obs if a not in alive), key=str)
         self._slow = True   # dead steps, or the next cycle's first turn
         if live:
             self._start_cycle(live)
-        self._dead = len(self.agents) - len(live)   # the core's live agents are never ended
+        self._dead = len(agents) - len(live)   # the core's live agents are never ended
         if self._dead:
             self._deads_step_first()
 
@@ -224,7 +241,8 @@ class MAPFAECEnv(AECEnv):
         order-enforcing wrapper's, it insists on a ``step`` between two turns."""
         if not self._has_reset:
             EnvLogger.error_agent_iter_before_reset()
-        return _turns(self, max_iter)   # a generator: resuming it is cheaper than __next__
+        # a generator: resuming it is cheaper than __next__
+        return _turns(self) if max_iter == 2**63 else _turns_upto(self, max_iter)
 
     # -- the rest of the API --------------------------------------------------------------------
     def state(self) -> np.ndarray:
@@ -244,13 +262,60 @@ class MAPFAECEnv(AECEnv):
         return str(self.metadata.get("name", type(self).__name__))
 
     def __getstate__(self) -> dict[str, Any]:
-        return self.__dict__.copy()
+        state = self.__dict__.copy()
+        state.pop("_pack", None)   # a struct method: rebuilt on load
+        return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        for name, slot in _STATE.items():   # pickled when the state had its public names
+            if name in state:
+                state[slot] = state.pop(name)
         self.__dict__.update(state)
+        if "_acts" in state:
+            self._pack = struct.Struct(f"={len(self._acts)}q").pack_into
 
 
-def _turns(env: MAPFAECEnv, max_iter: int) -> Iterator[str]:
+def _state(name: str, slot: str) -> property:
+    def read(self: MAPFAECEnv) -> Any:
+        try:
+            return getattr(self, slot)
+        except AttributeError:
+            raise AttributeError(f"{name} cannot be accessed before reset") from None
+
+    def write(self: MAPFAECEnv, value: Any) -> None:
+        setattr(self, slot, value)
+
+    return property(read, write, doc=f"The AEC state ``{name}`` (kept in ``{slot}``).")
+
+
+for _name, _slot in _STATE.items():
+    setattr(MAPFAECEnv, _name, _state(_name, _slot))
+
+
+def _forward(name: str) -> property:
+    def read(self: MAPFAECEnv) -> Any:
+        return getattr(self.parallel, name)
+    return property(read, doc=f"The core's ``{name}`` (:class:`MAPFParallelEnv`).")
+
+
+#: The core's read-outs reachable on the AEC env: every public name of MAPFParallelEnv that
+#: neither AECEnv nor this class defines (methods come back bound to the core), and ``config``.
+FORWARDED = tuple(sorted(
+    ({name for name in vars(MAPFParallelEnv) if not name.startswith("_")} | {"config"})
+    - set(dir(AECEnv)) - set(vars(MAPFAECEnv))
+    - {"metadata", "render_mode", "possible_agents", "state_space"}))   # set by __init__
+for _name in FORWARDED:
+    setattr(MAPFAECEnv, _name, _forward(_name))
+
+
+def _turns(env: MAPFAECEnv) -> Iterator[str]:
+    while env._s_agents:
+        assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"
+        env._has_updated = False
+        yield env._s_sel
+
+
+def _turns_upto(env: MAPFAECEnv, max_iter: int) -> Iterator[str]:
     while env.agents and max_iter > 0:
         max_iter -= 1
         assert env._has_updated, "need to call step() or reset() in a loop over `agent_iter`"
