@@ -81,11 +81,16 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         "and timers) reads CPU time; lacam3's figures stay its own")
     p.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                    help="LaCAM option for the first/generated sections (repeatable)")
+    p.add_argument("--lacam3-seeds", default="",
+                   help="first section: also run lacam3 --no-star with these seeds (comma-"
+                        "separated) and count the files where that seed's SOC is <= the "
+                        "--seed run's: the noise floor of a per-file comparison")
     args = p.parse_args(argv)
     args.agents = [int(a) for a in args.agents.split(",") if a]
     args.scen = [int(k) for k in args.scen.split(",") if k]
     args.anytime_agents = [int(a) for a in args.anytime_agents.split(",") if a]
     args.sections = set(args.sections.split(","))
+    args.lacam3_seeds = [int(k) for k in args.lacam3_seeds.split(",") if k.strip()]
     args.lacam_opts = {}
     for item in args.opt:
         key, _, value = item.partition("=")
@@ -137,7 +142,8 @@ def solve(planner, instance: Instance, limit: float, seed: int) -> dict:
     return {"status": result.status, "wall": wall, "cpu": cpu,
             "soc": result.stats.sum_of_costs, "lb": result.stats.lower_bound,
             "first_s": result.stats.extra.get("first_solution_s", wall),
-            "first_soc": result.stats.extra.get("first_sum_of_costs", -1)}
+            "first_soc": result.stats.extra.get("first_sum_of_costs", -1),
+            "first_sol": result.stats.extra.get("first_sum_of_loss", -1)}
 
 
 def med(values: list[float]) -> str:
@@ -206,18 +212,23 @@ def step_time(inst: Instance, swap: bool, seed: int) -> float:
 
 def section_first(args, grid, scens, map_path, scen_paths) -> None:
     print(f"\n## LaCAM first solution vs lacam3 --no-star (limit {args.time_limit:g} s)")
+    other = "".join(f" | lacam3 -s {k} <= -s {args.seed}" for k in args.lacam3_seeds)
     print("| N | files | ours solved | ours median s (wall / CPU) | lacam3 solved "
           "| lacam3 median s (comp_time / CPU) | lacam3 in issue | ours SOC even-1 "
-          "| lacam3 SOC even-1 | mean SOC ours / lacam3 | files ours <= lacam3 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+          "| lacam3 SOC even-1 | mean SOC ours / lacam3 | files ours <= lacam3 "
+          f"| mean raw / lacam3 | files raw <= lacam3 | SOL ours / lacam3{other} |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|" + "---|" * len(args.lacam3_seeds))
+    totals = {"files": 0, "ours": 0, "raw": 0, **{k: 0 for k in args.lacam3_seeds}}
     planner = make_planner("lacam", anytime=False, **args.lacam_opts)
     print(f"ours: {planner!r}")
     for n in args.agents:
         ours_t, ours_c, cpp_t, cpp_c, ours_ok, cpp_ok, files = [], [], [], [], 0, 0, 0
         soc1 = cpp1 = "-"
         ours_soc, cpp_soc = [], []
-        pairs = []  # (ours, lacam3) first SOC per file where both solved
+        pairs = []  # (ours, ours raw, lacam3) first SOC per file where both solved
         ours_raw = []
+        sol = []  # (ours, lacam3) sum of loss of the search's first solution
+        seed_pairs: dict[int, list[tuple[int, int]]] = {k: [] for k in args.lacam3_seeds}
         for scen, path in zip(scens, scen_paths, strict=True):
             if scen.num_agents < n:
                 continue
@@ -242,14 +253,34 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
                     if path.stem.endswith("even-1"):
                         cpp1 = str(c["soc"])
                     if r["status"] == "solved":
-                        pairs.append((r["soc"], c["soc"]))
+                        pairs.append((r["soc"], r["first_soc"], c["soc"]))
+                        sol.append((r["first_sol"], c["sum_of_loss"]))
+                    for k in args.lacam3_seeds:
+                        o = run_lacam3(args.lacam3, map_path, path, n, args.time_limit, k, False)
+                        if o.get("solved"):
+                            seed_pairs[k].append((o["soc"], c["soc"]))
         print(f"| {n} | {files} | {ours_ok}/{files} | {med(ours_t)} / {med(ours_c)} | "
               f"{cpp_ok}/{files if args.lacam3 else 0} | {med(cpp_t)} / {med(cpp_c)} | "
               f"{LACAM3_FIRST_S.get(n, '-')} | {soc1} | {cpp1} | {soc_ratio(ours_soc, cpp_soc)} | "
-              f"{sum(a <= b for a, b in pairs)}/{len(pairs)} |", flush=True)
+              f"{sum(a <= c for a, _, c in pairs)}/{len(pairs)} | "
+              f"{soc_ratio([b for _, b, _ in pairs], [c for _, _, c in pairs])} | "
+              f"{sum(b <= c for _, b, c in pairs)}/{len(pairs)} | "
+              f"{soc_ratio([a for a, _ in sol], [b for _, b in sol])} |"
+              + "".join(f" {sum(a <= b for a, b in v)}/{len(v)} |" for v in seed_pairs.values()),
+              flush=True)
+        totals["files"] += len(pairs)
+        totals["ours"] += sum(a <= c for a, _, c in pairs)
+        totals["raw"] += sum(b <= c for _, b, c in pairs)
+        for k, v in seed_pairs.items():
+            totals[k] += sum(a <= b for a, b in v)
         print("  per file SOC ours (search's own first SOC): "
               + ", ".join(f"{a} ({b})" for a, b in zip(ours_soc, ours_raw, strict=True))
               + "; lacam3: " + ", ".join(str(c) for c in cpp_soc), flush=True)
+    if args.lacam3:
+        print(f"all files: ours <= lacam3 {totals['ours']}/{totals['files']}, raw search <= "
+              f"lacam3 {totals['raw']}/{totals['files']}"
+              + "".join(f", lacam3 -s {k} <= -s {args.seed} {totals[k]}/{totals['files']}"
+                        for k in args.lacam3_seeds), flush=True)
 
 
 def section_anytime(args, grid, scens, map_path, scen_paths) -> None:

@@ -146,6 +146,33 @@ def test_scatter__guide_paths_are_simple_bounded_paths_start_to_goal():
             assert inst.grid.neighbors[inst.starts[i], int(np.argmax(prefs[i]))] == nxt
 
 
+def test_scatter__weighted_search_and_best_pass_keep_valid_paths():
+    from mapf_env.planners.scatter import Scatter
+
+    inst = warehouse(3, 80)
+    dist = inst.heuristics()
+    compact = inst.goal_distances().table
+    by_passes = []
+    for passes in (1, 2, 3, 4):  # the same seed replays the same passes: the best can only fall
+        sc = Scatter(inst.grid.neighbors, compact, inst.starts, inst.goals, margin=30,
+                     rng=np.random.default_rng(0), max_passes=passes, keep_best=True,
+                     collision_weight=12)
+        by_passes.append((sc.collisions, int(sc.lengths.sum())))
+        for i in range(inst.num_agents):
+            path = sc.flat[sc.offsets[i]: sc.offsets[i] + sc.lengths[i]]
+            assert path[0] == inst.starts[i] and path[-1] == inst.goals[i]
+            assert len(set(path.tolist())) == len(path)
+            assert len(path) - 1 <= dist[i, inst.starts[i]] + 30
+    assert by_passes == sorted(by_passes, reverse=True)
+
+
+def test_lacam__lacam3_guide_path_settings_still_solve():
+    inst = warehouse(2, 60)
+    for opts in ({}, {"scatter_margin": 10, "scatter_weight": 0, "scatter_best": False}):
+        result = make_planner("lacam", polish=0, **opts).solve(inst, time_limit=30.0, seed=0)
+        _check(inst, result)
+
+
 def test_lns__never_raises_the_sum_of_costs_and_stays_valid():
     from mapf_env.planners.lns import LNSRefiner
 

@@ -74,7 +74,15 @@ class LaCAM:
             stop at the first solution, as an expert in the env loop wants).
         swap: lacam3's swap operation inside PIBT (default True).
         scatter: guide paths (SUO) that PIBT prefers (default True).
-        scatter_margin: guide paths are at most this much longer than shortest (lacam3: 10).
+        scatter_margin: guide paths are at most this much longer than shortest (lacam3: 10;
+            default 30, which ``scatter_weight`` makes affordable).
+        scatter_weight: each guide-path search minimises ``length + scatter_weight x
+            collisions`` (default 12: a detour of up to 12 moves to avoid one predicted
+            collision); 0 is lacam3's order, fewest collisions first and then length, which
+            with a wide margin buys long detours against single collisions.
+        scatter_best: keep the guide paths of the pass with the fewest collisions (then the
+            shortest), and once a pass is collision-free go on while passes shorten the paths
+            (default True; False: lacam3's, the last pass).
         scatter_gain: guide-path passes stop once a pass lowers the collision count by less
             than this fraction (0: lacam3's rule, while it falls at all).
         scatter_deep: guide-path search ties go deeper first (None: above 1,000 agents, where
@@ -103,7 +111,8 @@ class LaCAM:
     name = "lacam"
 
     def __init__(self, *, anytime: bool = False, swap: bool = True, scatter: bool = True,
-                 scatter_margin: int = 10, scatter_gain: float = 0.05,
+                 scatter_margin: int = 30, scatter_weight: int = 12, scatter_best: bool = True,
+                 scatter_gain: float = 0.05,
                  scatter_deep: bool | None = None, scatter_share: float | None = None,
                  pibt_num: int = 1, refine: bool = True,
                  polish: int = 40, max_nodes: int | None = None,
@@ -114,6 +123,10 @@ class LaCAM:
             raise PlannerError(f"expected pibt_num >= 1, found {pibt_num}")
         if int(scatter_margin) < 0:
             raise PlannerError(f"expected scatter_margin >= 0, found {scatter_margin}")
+        if int(scatter_weight) < 0:
+            raise PlannerError(f"expected scatter_weight >= 0, found {scatter_weight}")
+        self.scatter_weight = int(scatter_weight)
+        self.scatter_best = bool(scatter_best)
         self.anytime = bool(anytime)
         self.swap = bool(swap)
         self.scatter = bool(scatter)
@@ -135,7 +148,9 @@ class LaCAM:
 
     def __repr__(self) -> str:
         return (f"LaCAM(anytime={self.anytime}, swap={self.swap}, scatter={self.scatter}, "
-                f"scatter_gain={self.scatter_gain}, scatter_deep={self.scatter_deep}, "
+                f"scatter_margin={self.scatter_margin}, scatter_weight={self.scatter_weight}, "
+                f"scatter_best={self.scatter_best}, scatter_gain={self.scatter_gain}, "
+                f"scatter_deep={self.scatter_deep}, "
                 f"scatter_share={self.scatter_share}, "
                 f"pibt_num={self.pibt_num}, polish={self.polish}, max_nodes={self.max_nodes})")
 
@@ -219,7 +234,9 @@ class _Search:
                                    margin=planner.scatter_margin, rng=rng, deadline=budget,
                                    min_gain=planner.scatter_gain,
                                    deeper_first=(self.n > 1000 if planner.scatter_deep is None
-                                                 else planner.scatter_deep))
+                                                 else planner.scatter_deep),
+                                   keep_best=planner.scatter_best,
+                                   collision_weight=planner.scatter_weight)
             stats.phase_s["scatter"] = budget.elapsed()
             stats.extra["scatter_collisions"] = self.scatter.collisions
             stats.extra["scatter_passes"] = self.scatter.passes

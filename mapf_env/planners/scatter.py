@@ -6,15 +6,22 @@ as little as possible with the other agents' guide paths, read as if all agents 
 in lockstep (vertex collisions at the same time step, edge swaps, and passing a cell after the
 agent whose goal it is has arrived there). Agents are planned one after another in a random
 order, and the passes repeat while the total collision count falls by at least ``min_gain``
-(5 %; lacam3 goes on while it falls at all), at least two passes. PIBT then prefers, for an agent standing on its guide path, the next cell of that path
-over its distance-greedy choice (:meth:`Scatter.apply`); off the path the preferences are
-unchanged. This spreads agents over parallel aisles instead of sending them all down the same
-shortest corridor, which is where most of LaCAM's first-solution cost goes on warehouse maps.
+(5 %; lacam3 goes on while it falls at all), at least two passes. PIBT then prefers, for an
+agent standing on its guide path, the next cell of that path over its distance-greedy choice
+(:meth:`Scatter.apply`); off the path the preferences are unchanged. This spreads agents over
+parallel aisles instead of sending them all down the same shortest corridor, which is where
+most of LaCAM's first-solution cost goes on warehouse maps.
 
 Each single-agent search is a best-first search over cells ordered by (collisions, g + h, cell
 id, larger first), as lacam3, or with ``deeper_first=True`` by (collisions, g + h, -g): about 40 %
 fewer expansions at 4,000 agents, but a higher first-solution SOC at 400-450 agents,
-with ``g + 1 + h(next) <= shortest + margin`` as the bound. Collisions are counted against a
+with ``g + 1 + h(next) <= shortest + margin`` as the bound. With ``collision_weight = w > 0``
+the order is (g + h + w x collisions, collisions, the same ties): a detour of up to ``w`` moves
+is worth one avoided collision, where lacam3's order takes any detour within the margin to
+avoid one (LaCAM uses w = 12 with margin 30; docs/planners.md has the measurements). With
+``keep_best=True`` the paths of the best full pass (fewest collisions, then shortest) are kept,
+not the last pass's, passes go on while they beat that best by ``min_gain``, and once a pass is
+collision-free they go on while they shorten the paths. Collisions are counted against a
 ``(cells, horizon)`` table of occupant counts (an edge swap is recognised when the two cells hold
 one agent each and it is the same one). The result is only guidance: correctness never depends
 on it.
@@ -111,7 +118,8 @@ def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign):
 
 @nb.njit(cache=True, nogil=True)
 def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time, closed_parent,
-            closed_g, used, heap, load, node_v, node_g, node_parent, out, deeper_first):
+            closed_g, used, heap, load, node_v, node_g, node_parent, out, deeper_first, weight,
+            node_c):
     """Best-first search of the module docstring; writes the path into ``out`` and returns its
     length in cells (0 when no path within the bound)."""
     size = 0
@@ -119,8 +127,11 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
     node_v[0] = start
     node_g[0] = 0
     node_parent[0] = -1
+    node_c[0] = 0
     pool = 1
-    size = _heap_push(heap, load, size, (np.int64(dist[agent, start]) << _SHIFT_F) | _LOW, 0)
+    first = np.int64(dist[agent, start])
+    size = _heap_push(heap, load, size, ((first << _SHIFT_C) if weight > 0 else
+                                         (first << _SHIFT_F)) | _LOW, 0)
     nused = 0
     found = -1
     while size > 0:
@@ -136,7 +147,7 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
             found = v
             break
         g = node_g[node]
-        coll = key >> _SHIFT_C
+        coll = node_c[node]
         for a in range(1, neighbors.shape[1]):
             u = neighbors[v, a]
             if u < 0 or u == start or closed_g[u] >= 0:
@@ -148,9 +159,15 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
             node_v[pool] = u
             node_g[pool] = g + 1
             node_parent[pool] = v
+            node_c[pool] = c
             tie = _LOW - (g + 1) if deeper_first else _LOW - u
-            size = _heap_push(heap, load, size, (np.int64(min(c, (1 << 22) - 1)) << _SHIFT_C)
-                              | (np.int64(g + 1 + d) << _SHIFT_F) | tie, pool)
+            if weight > 0:  # cost g + weight * collisions first, then fewer collisions
+                key = ((np.int64(min(c * weight + g + 1 + d, (1 << 23) - 1)) << _SHIFT_C)
+                       | (np.int64(min(c, _LOW)) << _SHIFT_F) | tie)
+            else:  # fewer collisions first, then g + h (lacam3)
+                key = ((np.int64(min(c, (1 << 22) - 1)) << _SHIFT_C)
+                       | (np.int64(g + 1 + d) << _SHIFT_F) | tie)
+            size = _heap_push(heap, load, size, key, pool)
             pool += 1
     length = 0
     if found >= 0:
@@ -167,7 +184,7 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
 @nb.njit(cache=True, nogil=True)
 def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, flat, offsets,
           lengths, count, idsum, goal_time, closed_parent, closed_g, used, heap, load, node_v,
-          node_g, node_parent, buf, deeper_first):
+          node_g, node_parent, buf, deeper_first, weight, node_c):
     """Replan agents ``order[lo_agent:hi_agent]``; returns the change of the collision total."""
     delta = 0
     for k in range(lo_agent, hi_agent):
@@ -179,7 +196,7 @@ def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, fla
         bound = dist[i, starts[i]] + margin
         n = _search(neighbors, dist, i, starts[i], goals[i], bound, count, idsum, goal_time,
                     closed_parent, closed_g, used, heap, load, node_v, node_g, node_parent, buf,
-                    deeper_first)
+                    deeper_first, weight, node_c)
         if n > 0:
             for t in range(n):
                 flat[lo + t] = buf[t]
@@ -230,17 +247,23 @@ class Scatter:
         starts, goals: the instance's cells.
         margin: allowed extra length over the shortest path (lacam3: 10).
         rng: planning-order randomness.
-        deadline: stop between chunks of agents when it expires (the paths so far are kept).
+        deadline: stop between chunks of agents when it expires (the paths so far are kept;
+            with ``keep_best``, those of the best full pass when there is one).
         max_passes: at most this many passes (None: until the count stops falling).
         min_gain: after two passes, stop when a pass lowers the collision count by less than
             this fraction (0: lacam3's rule, repeat while it falls at all).
         deeper_first: break search ties by depth instead of cell id (module docstring).
+        keep_best: keep the best full pass, not the last (module docstring; default False,
+            lacam3's rule, which the learned policies' guide paths use).
+        collision_weight: 0 (default): fewest collisions first, as lacam3; ``w > 0``: length
+            + ``w`` x collisions first (module docstring).
     """
 
     def __init__(self, neighbors: np.ndarray, dist: np.ndarray, starts: np.ndarray,
                  goals: np.ndarray, *, margin: int = 10, rng: np.random.Generator,
                  deadline: Deadline | None = None, max_passes: int | None = None,
-                 min_gain: float = 0.05, chunk: int = 64, deeper_first: bool = False) -> None:
+                 min_gain: float = 0.05, chunk: int = 64, deeper_first: bool = False,
+                 keep_best: bool = False, collision_weight: int = 0) -> None:
         n = starts.shape[0]
         num_cells = neighbors.shape[0]
         self.num_cells = num_cells
@@ -264,12 +287,15 @@ class Scatter:
         node_v = np.empty(cap, dtype=np.int32)
         node_g = np.empty(cap, dtype=np.int64)
         node_parent = np.empty(cap, dtype=np.int32)
+        node_c = np.empty(cap, dtype=np.int64)
+        weight = np.int64(collision_weight)
         buf = np.empty(horizon + 1, dtype=np.int32)
         total = 0
         best = None
         self.passes = 0
         starts64 = starts.astype(np.int64)
         goals64 = goals.astype(np.int64)
+        kept = None  # keep_best: (collisions, length, flat, lengths) of the best full pass
         while True:
             order = rng.permutation(n)
             last = total
@@ -281,17 +307,32 @@ class Scatter:
                 total += _pass(neighbors, dist, starts64, goals64, order, lo, min(n, lo + chunk),
                                margin, self.flat, self.offsets, self.lengths, count, idsum,
                                goal_time, closed_parent, closed_g, used, heap, load, node_v,
-                               node_g, node_parent, buf, deeper_first)
+                               node_g, node_parent, buf, deeper_first, weight, node_c)
             self.passes += 1
             if expired:
                 break
             best = total
-            # lacam3 repeats while the count falls; we also stop once a pass gains < 5 %
-            # (late passes at high density cost a full pass each and change the SOC little)
-            if total == 0 or (self.passes >= 2 and total >= (1.0 - min_gain) * last):
-                break
+            if not keep_best:
+                # lacam3 repeats while the count falls; we also stop once a pass gains < 5 %
+                # (late passes at high density cost a full pass each and change the SOC little)
+                if total == 0 or (self.passes >= 2 and total >= (1.0 - min_gain) * last):
+                    break
+            else:
+                # the best pass so far is kept; passes go on while they beat it by min_gain,
+                # and once collision-free while they shorten the paths
+                length = int(self.lengths.sum())
+                gain = kept is None or total < (1.0 - min_gain) * kept[0] or (
+                    total == 0 and length < kept[1])
+                if kept is None or (total, length) < (kept[0], kept[1]):
+                    kept = (total, length, self.flat.copy(), self.lengths.copy())
+                if self.passes >= 2 and not gain:
+                    break
             if max_passes is not None and self.passes >= max_passes:
                 break
+        if kept is not None:  # the best full pass (a pass cut by the deadline is a mix)
+            best = kept[0]
+            self.flat[:] = kept[2]
+            self.lengths[:] = kept[3]
         self.collisions = int(total if best is None else best)
         size = 1
         while size < 2 * max(1, int(self.lengths.sum())):
