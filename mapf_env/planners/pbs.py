@@ -16,7 +16,9 @@ first. Every node's collision list is exactly the set of colliding pairs, none o
 Conflict choice and node order follow the authors' C++ code (github.com/Jiaoyang-Li/PBS): the
 collisions of a node are kept in a list; the root lists all colliding pairs in agent order, and
 every replanned agent appends its new collisions; PBS expands the *last* one (option
-``conflict_selection="latest"``). ``"earliest"`` picks the collision that happens first in time.
+``conflict_selection="latest"``). ``"earliest"`` picks the collision that happens first in time;
+``"first"`` the front of the list (the oldest collision still unresolved), as the PBS inside the
+authors' RHCR code (``PBS::choose_conflict``, also in POGEMA-benchmark's copy) does.
 
 Completeness and status semantics: PBS is incomplete - some solvable instances have no solution
 that a (partial) priority ordering reaches, e.g. two agents that must make room for each other.
@@ -50,10 +52,11 @@ from mapf_env.errors import PlannerError
 from mapf_env.planners.base import Deadline, PlannerStats, PlanResult, Status
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, ROLE_SOFT, PathTable
 from mapf_env.planners.sipp import SIPP, SippResult
+from mapf_env.planners.sipp_chain import ChainSIPP
 
 __all__ = ["PBS"]
 
-_SELECTIONS = ("latest", "earliest")
+_SELECTIONS = ("latest", "earliest", "first")
 
 
 class PBS:
@@ -61,7 +64,7 @@ class PBS:
 
     Args:
         conflict_selection: ``"latest"`` (the collision found last, as the C++ code) or
-            ``"earliest"`` (the one earliest in time).
+            ``"earliest"`` (the one earliest in time) or ``"first"`` (the oldest in the list).
         max_hl_nodes: expand at most this many priority-tree nodes, then stop with
             ``"node_limit"`` (None: no limit besides time).
         max_ll_nodes: generated-node budget of each SIPP call (bounds memory).
@@ -101,6 +104,13 @@ class PBS:
         if not time_limit > 0:
             raise PlannerError(f"expected time_limit > 0 seconds, found {time_limit}")
         return _Search(self, instance, Deadline(time_limit)).run()
+
+    def _solve_with(self, instance: Instance, low_level: SIPP | ChainSIPP, *,
+                    time_limit: float) -> PlanResult:
+        """``solve`` with a given single-agent search (RHCR's goal sequences)."""
+        if not time_limit > 0:
+            raise PlannerError(f"expected time_limit > 0 seconds, found {time_limit}")
+        return _Search(self, instance, Deadline(time_limit), low_level).run()
 
 
 @dataclass(eq=False)
@@ -177,12 +187,13 @@ def _mask_array(mask: int, size: int) -> np.ndarray:
 
 
 class _Search:
-    def __init__(self, planner: PBS, instance: Instance, deadline: Deadline) -> None:
+    def __init__(self, planner: PBS, instance: Instance, deadline: Deadline,
+                 low_level: SIPP | ChainSIPP | None = None) -> None:
         self.planner = planner
         self.instance = instance
         self.deadline = deadline
         self.num_agents = instance.num_agents
-        self.sipp = SIPP(instance, max_nodes=planner.max_ll_nodes)
+        self.sipp = low_level or SIPP(instance, max_nodes=planner.max_ll_nodes)
         self.table = PathTable(instance.grid.num_cells, self.num_agents,
                                capacity=4 * int(instance.shortest_path_lengths().sum()) + 1024,
                                window=planner.window)
@@ -284,6 +295,8 @@ class _Search:
         paths, conflicts, _ = node.live()
         if self.planner.conflict_selection == "latest":
             return conflicts[-1]
+        if self.planner.conflict_selection == "first":
+            return conflicts[0]
         return min(conflicts, key=lambda c: _first_collision(paths[c[0]], paths[c[1]]))
 
     def run(self) -> PlanResult:

@@ -1,16 +1,43 @@
-"""RHCRPolicy: RHCR (windowed PBS every ``period`` steps) with new goals repaired in between.
+"""RHCRPolicy: RHCR (windowed PBS every ``period`` steps) through upcoming goals, along lanes.
 
-RHCR (:mod:`mapf_env.planners.rhcr`) replans every ``h`` steps. In the env an agent learns its
-next goal only when it reaches the current one, so between two replanning steps a plain
-periodic expert leaves it waiting where it arrived. This policy repairs those agents at once:
-on a step without a full replan, every agent whose current goal differs from its plan's goal
-gets a new path from SIPP (:class:`~mapf_env.planners.sipp.SIPP`) that avoids the rest of all
-other agents' planned paths within the rest of the window (``window - steps since the plan``,
-at least the steps left until the next replan, since ``period <= window``); repaired agents are
-avoided by the ones after them (agent order). An agent SIPP finds no such path for keeps its
-old plan (it waits at its reached goal) and is repaired at the next step or replanned with
-everyone at the next period. The plan therefore stays conflict-free up to the next replanning
-step, and the env executes it exactly.
+RHCR (:mod:`mapf_env.planners.rhcr`) replans every ``h`` steps (``period``) and resolves
+collisions for ``w`` steps (``window``). Three things decide how well it does in the env:
+
+* **Upcoming goals (an information assumption).** At each replanning step every agent is
+  planned through its current goal and then its next goals, taken in order while their
+  Manhattan length from the agent's cell (through the goals) is at most ``lookahead``
+  (default ``period``); consecutive equal goals count once, and an agent standing on its
+  current goal gets only that goal. This is the rule of POGEMA-benchmark's RHCR and of the
+  authors' code (goals appended while the Manhattan length stays within the simulation
+  window), which receives every agent's whole goal list at reset
+  (``global_lifelong_targets_xy``). The policy reads them from
+  ``env.unwrapped.upcoming_goals(k)``: explicit sequences and task files (POGEMA's protocol)
+  as given, a generated lifelong stream (``goals="random"`` / ``"warehouse"``) extended by the
+  draws the env will make (they depend only on the reset seed, the agent, the goal's index and
+  the previous goal), so the policy knows exactly the goals the env will assign; envs with
+  only ``task_state()`` give the goals they hold. ``lookahead=0`` plans to current goals only
+  (the previous rule).
+* **Lanes.** With ``lanes=k`` (default 2) PBS's low level
+  (:class:`~mapf_env.planners.sipp_chain.ChainSIPP`) takes the one-way lane cost-to-go of
+  :mod:`mapf_env.policies.lanes` as its heuristic: a move against a through corridor's
+  direction counts ``1 + k`` there, so the search prefers paths along the lanes and opposite
+  flows use different corridors (paths need not be shortest; they stay collision-free within
+  the window). The fallback below is the lane PIBT. Lanes pay where opposite flows meet and
+  cost detours where they do not, so by default (``plan_lanes="auto"``) the heuristic uses
+  them only on a crowded map, at least ``crowded`` (0.04) agents per free cell, and BFS
+  distances below that (on POGEMA's warehouse, 1,278 free cells: lanes from 52 agents on;
+  the threshold lies between the measured 32 agents, where lanes lost 0.02 goals per step,
+  and 64, where they gained 0.1; docs/lifelong.md). ``plan_lanes=k`` fixes the heuristic's
+  penalty; ``lanes=0`` gives BFS distances and plain PIBT. On maps without through corridors
+  the lane costs are the distances.
+* **Repair.** On a step without a full replan, every agent that has visited all the goals of
+  its plan and has a new one gets a new path at once (through its next goals, as above) that
+  avoids the rest of all other agents' planned paths within the rest of the window (``window -
+  steps since the plan``, at least the steps left until the next replan, since ``period <=
+  window``); repaired agents are avoided by the ones after them (agent order). An agent for
+  which no such path exists keeps its old plan (it waits at its reached goal) and is repaired
+  at the next step or replanned with everyone at the next period. The plan therefore stays
+  conflict-free up to the next replanning step, and the env executes it exactly.
 
 When a replanning call fails (PBS's priority tree exhausted, its node budget ``max_hl_nodes``
 spent, or the time limit hit), the policy does not wait and call PBS again at the next step,
@@ -28,22 +55,25 @@ warehouse) an episode therefore costs a handful of failed calls instead of one p
 ``fallback="wait"`` keeps the plain expert's rule (follow the previous plan while the positions
 agree, else wait; call PBS at the next step).
 
-``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` is the plain periodic
-expert (``ExpertPolicy(RHCR(), replan="periodic")``), and ``"rhcr:max_hl_nodes=200"`` bounds
-each PBS call by priority-tree nodes.
+``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` does not repair between
+replanning steps, ``"rhcr:lanes=0:lookahead=0"`` is the previous session's default, and ``"rhcr:max_hl_nodes=200"``
+bounds each PBS call by priority-tree nodes.
 """
 
 from __future__ import annotations
 
+import time
 from typing import Any, cast
 
 import numpy as np
 
 from mapf_env.core.instance import Instance
 from mapf_env.errors import PlannerError
+from mapf_env.planners.base import PlanResult
 from mapf_env.planners.reservation import ROLE_HARD, ROLE_IGNORE, PathTable
 from mapf_env.planners.rhcr import RHCR
 from mapf_env.planners.sipp import SIPP
+from mapf_env.planners.sipp_chain import ChainSIPP, DistanceCache
 from mapf_env.policies.base import ActInfo
 from mapf_env.policies.expert import ExpertPolicy, _check_plan_kernel, _Plan
 from mapf_env.policies.pibt import PIBTPolicy
@@ -55,15 +85,27 @@ class RHCRPolicy(ExpertPolicy):
     """RHCR through the env (module docstring).
 
     Args:
-        window, period: RHCR's ``w`` and ``h`` (:class:`~mapf_env.planners.rhcr.RHCR`).
+        window, period: RHCR's ``w`` and ``h`` (:class:`~mapf_env.planners.rhcr.RHCR`;
+            default 20 and 5: POGEMA-benchmark ran w = 10, but w = 20 measured better at every
+            agent count of its warehouse protocol, docs/lifelong.md).
         repair: plan agents with new goals between replanning steps (default True).
         fallback: ``"pibt"`` (default) or ``"wait"``: what drives the agents after a failed
             replanning call (module docstring).
         fallback_steps: steps driven by the fallback after a failure (default ``period``),
             doubled after each further failure in a row up to ``fallback_cap`` (default 64).
         max_hl_nodes: PBS's priority-tree node budget per call (default 300; None: unbounded).
-        lanes: the fallback is :class:`~mapf_env.policies.lanes.LanePIBTPolicy` with this lane
-            penalty (``"rhcr:lanes=2"``); None (default): plain PIBT.
+        lanes: one-way lane penalty (:mod:`mapf_env.policies.lanes`; default 2): the fallback
+            is :class:`~mapf_env.policies.lanes.LanePIBTPolicy` with it, and PBS's low level
+            steers by the lane cost-to-go (``plan_lanes``); 0 or None: plain PIBT and BFS.
+        lookahead: plan through the upcoming goals while their Manhattan length from the
+            agent is at most this (default ``period``, POGEMA-benchmark's rule); 0: current
+            goals only (module docstring).
+        plan_lanes: the lane penalty of the low level's heuristic: ``"auto"`` (default):
+            ``lanes`` when the map is crowded (agents per free cell at least ``crowded``,
+            default 0.04), else 0; an int: always that; 0: BFS distances, the earliest paths.
+        restarts: more PBS calls per replanning step with the agents in random orders (seeded
+            by ``seed`` / the episode seed); the plan with the smallest sum of path lengths
+            wins (default 3).
         time_limit, seed, name: as :class:`ExpertPolicy`.
         **pbs_options: further :class:`~mapf_env.planners.rhcr.RHCR` options
             (``max_hl_nodes``, ``conflict_selection``, ``max_ll_nodes``).
@@ -73,11 +115,12 @@ class RHCRPolicy(ExpertPolicy):
         fallback_steps_taken: steps driven by the fallback in the current episode.
     """
 
-    def __init__(self, *, window: int = 10, period: int = 5, repair: bool = True,
+    def __init__(self, *, window: int = 20, period: int = 5, repair: bool = True,
                  fallback: str = "pibt", fallback_steps: int | None = None,
-                 fallback_cap: int = 64, max_hl_nodes: int | None = 300, lanes: int | None = None,
-                 time_limit: float = 60.0, seed: int | None = None, name: str | None = None,
-                 **pbs_options: Any) -> None:
+                 fallback_cap: int = 64, max_hl_nodes: int | None = 300, lanes: int | None = 2,
+                 lookahead: int | None = None, plan_lanes: int | str | None = "auto",
+                 crowded: float = 0.04, restarts: int = 3, time_limit: float = 60.0, seed: int | None = None,
+                 name: str | None = None, **pbs_options: Any) -> None:
         super().__init__(RHCR(window=window, period=period, max_hl_nodes=max_hl_nodes,
                               **pbs_options), replan="periodic",
                          time_limit=time_limit, seed=seed, name=name or "rhcr")
@@ -93,6 +136,30 @@ class RHCRPolicy(ExpertPolicy):
             raise PlannerError(f"expected fallback_cap >= fallback_steps ({self.fallback_steps}), "
                                f"found {fallback_cap!r}")
         self.fallback_cap = int(fallback_cap)
+        horizon = self.period if lookahead is None else lookahead
+        if isinstance(horizon, bool) or int(horizon) < 0:
+            raise PlannerError(f"expected lookahead >= 0 or None, found {lookahead!r}")
+        self.lookahead = int(horizon)
+        auto = plan_lanes == "auto"
+        for label, value in (("lanes", lanes), ("plan_lanes", None if auto else plan_lanes),
+                             ("restarts", restarts)):
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 0):
+                raise PlannerError(f"expected {label} >= 0 or None, found {value!r}")
+        if not 0.0 <= float(crowded) <= 1.0:
+            raise PlannerError(f"expected 0 <= crowded <= 1, found {crowded!r}")
+        lanes = int(lanes) if lanes else None   # 0: no lanes
+        self.lanes = lanes
+        self.auto_lanes = auto and lanes is not None
+        plan = lanes if auto or plan_lanes is None else int(cast(int, plan_lanes))
+        self.plan_lanes = plan or None
+        self.crowded = float(crowded)
+        self.restarts = int(restarts)
+        self._distances: DistanceCache | None = None
+        self._distances_key: tuple[int, int | None] | None = None
+        self._env: Any = None
+        self._plan_end = np.zeros(0, dtype=np.int64)   # cursor once a plan's goals are visited
+        self._rng = np.random.default_rng(seed)
         self._pibt: PIBTPolicy | None = None
         if fallback == "pibt" and lanes is not None:
             from mapf_env.policies.lanes import LanePIBTPolicy
@@ -115,6 +182,9 @@ class RHCRPolicy(ExpertPolicy):
         self._since = 0
         self._left = 0
         self._streak = 0
+        self._plan_end = np.zeros(0, dtype=np.int64)
+        self._env = env
+        self._rng = np.random.default_rng(self.seed if self.seed is not None else seed)
 
     def _needs_plan(self, instance: Instance) -> bool:
         plan = self._plan
@@ -123,7 +193,12 @@ class RHCRPolicy(ExpertPolicy):
         return not np.array_equal(plan.cells(self._step), instance.starts)
 
     def _call_planner(self, instance: Instance, agents: list[str], info: ActInfo) -> None:
-        super()._call_planner(instance, agents, info)
+        upcoming = self._upcoming(instance)
+        if upcoming is None:
+            super()._call_planner(instance, agents, info)
+            self._plan_end = np.zeros(0, dtype=np.int64)
+        else:
+            self._call_sequences(instance, agents, info, *upcoming)
         if info.plan_source == "new":
             self._since = 0
             self._streak = 0
@@ -133,15 +208,126 @@ class RHCRPolicy(ExpertPolicy):
             self._left = min(self.fallback_cap, self.fallback_steps << min(self._streak, 30))
             self._streak += 1
 
+    def _upcoming(self, instance: Instance,
+                  rows: np.ndarray | None = None) -> tuple[list[np.ndarray], np.ndarray] | None:
+        """Goal sequences to plan through (module docstring), or None for current goals only
+        (``lookahead=0``, or an env without ``task_state()`` for these agents)."""
+        env = getattr(self._env, "unwrapped", None)
+        ahead = getattr(env, "upcoming_goals", None)
+        getter = getattr(env, "task_state", None)
+        if self.lookahead == 0 or getter is None:
+            return None
+        # each further goal differs from the one before it, so lookahead + 1 goals past the
+        # current one are the most the Manhattan rule can take
+        state = getter() if ahead is None else ahead(self.lookahead + 2)
+        if state.num_agents != instance.num_agents:
+            return None
+        if rows is None:
+            rows = np.arange(instance.num_agents)
+        return _sequences(state, instance, self.lookahead, rows)
+
+    def _call_sequences(self, instance: Instance, agents: list[str], info: ActInfo,
+                        sequences: list[np.ndarray], ends: np.ndarray) -> None:
+        """The planner call of :meth:`ExpertPolicy._call_planner`, through goal sequences."""
+        planner = cast(RHCR, self.planner)
+        start = time.perf_counter()
+        result = planner.solve_sequences(instance, sequences, time_limit=self.time_limit,
+                                         distances=self._cache(instance))
+        if result.solved and self.restarts:
+            result = self._restart(instance, sequences, result, start)
+        self.calls += 1
+        info.planner_called = True
+        info.planner_status = str(result.status)
+        info.planner_wall_s = time.perf_counter() - start
+        info.planner_stats = result.stats
+        if result.solved:
+            last = np.fromiter((int(q[-1]) for q in sequences), dtype=np.int32,
+                               count=len(sequences))
+            self._plan = _plan_of([np.asarray(p, dtype=np.int32) for p in result.paths],
+                                  instance.starts, last)
+            self._plan_agents = list(agents)
+            self._step = 0
+            self._plan_end = ends
+            info.plan_source = "new"
+            return
+        self.failures += 1
+        info.failure = str(result.status)
+        self._plan = None   # with fallback="wait": every agent waits, PBS is called next step
+        self._plan_agents = []
+        self._step = 0
+        info.plan_source = "wait"
+
+    def _restart(self, instance: Instance, sequences: list[np.ndarray], best: PlanResult,
+                 start: float) -> PlanResult:
+        """``restarts`` more PBS calls with the agents in random orders (the root plans them
+        in order, each avoiding the earlier ones where that costs nothing); the solution with
+        the smallest sum of path lengths wins (ties: the earlier one)."""
+        planner = cast(RHCR, self.planner)
+        cost = sum(len(p) for p in best.paths)
+        for _ in range(self.restarts):
+            left = self.time_limit - (time.perf_counter() - start)
+            if left <= 0:
+                break
+            perm = self._rng.permutation(instance.num_agents)
+            shuffled = Instance.trusted(instance.grid, instance.starts[perm],
+                                        instance.goals[perm])
+            other = planner.solve_sequences(shuffled, [sequences[i] for i in perm],
+                                            time_limit=left, distances=self._cache(instance))
+            if not other.solved or sum(len(p) for p in other.paths) >= cost:
+                continue
+            paths: list[np.ndarray] = [other.paths[0]] * len(perm)
+            for k, i in enumerate(perm.tolist()):
+                paths[i] = other.paths[k]
+            cost = sum(len(p) for p in paths)
+            best = PlanResult(other.status, paths, other.stats)
+        return best
+
+    def _penalty(self, instance: Instance) -> int | None:
+        """The heuristic's lane penalty for this instance: ``plan_lanes``, or with
+        ``plan_lanes="auto"`` the ``lanes`` penalty only when the map is crowded (agents per
+        free cell at least ``crowded``)."""
+        if not self.auto_lanes:
+            return self.plan_lanes
+        free = int(np.count_nonzero(instance.grid.neighbors[:, 0] >= 0))
+        return self.lanes if instance.num_agents >= self.crowded * free else None
+
+    def _cache(self, instance: Instance) -> DistanceCache:
+        """The low level's cost-to-go rows: BFS, or lane costs (:meth:`_penalty`)."""
+        grid = instance.grid
+        penalty = self._penalty(instance)
+        key = (id(grid), penalty)
+        if self._distances is None or self._distances_key != key:
+            fill = None
+            if penalty:
+                from mapf_env.policies.lanes import lane_costs, lane_distances
+
+                cost = lane_costs(grid, penalty)
+
+                def fill(cell: int) -> np.ndarray:
+                    return lane_distances(grid, cost, np.array([cell]))[0]
+            self._distances = DistanceCache(grid, fill)
+            self._distances_key = key
+        return self._distances
+
+    def _changed(self, instance: Instance) -> np.ndarray:
+        """Agents to repair: those whose current goal is not (or no longer) in their plan."""
+        plan = self._plan
+        assert plan is not None
+        if self._plan_end.shape[0] == plan.num_agents:
+            visited = np.asarray(self._env.unwrapped.goals_reached)
+            return np.flatnonzero((visited >= self._plan_end) & (plan.goals != instance.goals))
+        return np.flatnonzero(plan.goals != instance.goals)
+
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         if not self._ready:
             self.reset(env)
+        self._env = env
         if self._left > 0:
             return self._fallback_act(env, observations, ActInfo(plan_source="policy"))
         if self.repair and self._plan is not None:
             instance = env.unwrapped.instance()
             if not self._needs_plan(instance):
-                changed = np.flatnonzero(self._plan.goals != instance.goals)
+                changed = self._changed(instance)
                 if changed.size:
                     self._repair(instance, changed)
         actions = super().act(env, observations)
@@ -179,8 +365,14 @@ class RHCRPolicy(ExpertPolicy):
             table.set_path(i, path)
         role = np.full(n, ROLE_HARD, dtype=np.int8)
         goals = plan.goals.copy()
-        # one SIPP (one workspace, one distance matrix) for all agents repaired in this step
-        sipp = SIPP(Instance.trusted(grid, instance.starts[changed], instance.goals[changed]))
+        sub = Instance.trusted(grid, instance.starts[changed], instance.goals[changed])
+        upcoming = self._upcoming(instance, changed) if self._plan_end.shape[0] == n else None
+        # one search (one workspace, one distance matrix) for all agents repaired in this step
+        sipp: SIPP | ChainSIPP
+        if upcoming is None:
+            sipp = SIPP(sub)
+        else:
+            sipp = ChainSIPP(sub, upcoming[0], distances=self._cache(instance))
         for k, a in enumerate(changed.tolist()):
             role[a] = ROLE_IGNORE
             result = sipp.plan(k, table, role)
@@ -189,10 +381,45 @@ class RHCRPolicy(ExpertPolicy):
                 continue
             paths[a] = result.path.astype(np.int32)
             table.set_path(a, paths[a])
-            goals[a] = instance.goals[a]
+            goals[a] = paths[a][-1]
+            if upcoming is not None:
+                self._plan_end[a] = upcoming[1][k]
             self.repairs += 1
         self._plan = _plan_of(paths, instance.starts, goals)
         self._step = 0
+
+
+def _sequences(state: Any, instance: Instance, horizon: int,
+               rows: np.ndarray) -> tuple[list[np.ndarray], np.ndarray]:
+    """Per agent in ``rows``: its current goal, then its next goals from the task state while
+    the Manhattan length from its cell through the goals so far is at most ``horizon``
+    (POGEMA-benchmark's RHCR rule, with its ``simulation_window``); consecutive equal goals
+    once (the env visits them in one step). An agent standing on its current goal gets only
+    that goal (a visit needs a step). Also the cursor each agent has once the sequence is
+    visited."""
+    width = instance.grid.width
+    cells, offsets, cursor = state.cells, state.offsets, state.cursor
+    sequences: list[np.ndarray] = []
+    ends = np.empty(rows.shape[0], dtype=np.int64)
+    for k, i in enumerate(rows.tolist()):
+        here, goal = int(instance.starts[i]), int(instance.goals[i])
+        lo, hi = int(offsets[i]), int(offsets[i + 1])
+        nxt = lo + int(cursor[i]) + 1
+        seq = [goal]
+        if here != goal:
+            length = abs(here // width - goal // width) + abs(here % width - goal % width)
+            prev = goal
+            while length <= horizon and nxt < hi:
+                cell = int(cells[nxt])
+                nxt += 1
+                if cell == prev:
+                    continue
+                length += abs(prev // width - cell // width) + abs(prev % width - cell % width)
+                seq.append(cell)
+                prev = cell
+        sequences.append(np.array(seq, dtype=np.int32))
+        ends[k] = nxt - lo
+    return sequences, ends
 
 
 def _plan_of(paths: list[np.ndarray], starts: np.ndarray, goals: np.ndarray) -> _Plan:
