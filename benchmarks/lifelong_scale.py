@@ -7,6 +7,8 @@ Rows (``--rows``, default both):
   in all (env construction, reset and the whole episode).
 * ``4000``: ``warehouse-20-40-10-2-2``, 4,000 agents, same task stream, ``--steps-4000``
   steps (default 200). Target: <= 1 s per step, the first one included.
+* ``10000`` (only when asked): the same map with 10,000 agents (the League of Robot Runners
+  2023 warehouse's count), ``--steps-10000`` steps (default 100).
 
 Each row runs ``--policy`` (default ``pibt``) and then ``--baseline`` (default
 ``pibt:fill_budget=all``: every distance row filled in the step its goal appears, plain PIBT at
@@ -49,7 +51,9 @@ import mapf_env  # noqa: E402
 from mapf_env.evaluation import run_episode  # noqa: E402
 from mapf_env.policies import make_policy  # noqa: E402
 
-ROWS = {"1000": ("warehouse-10-20-10-2-1", 1000), "4000": ("warehouse-20-40-10-2-2", 4000)}
+ROWS = {"1000": ("warehouse-10-20-10-2-1", 1000), "4000": ("warehouse-20-40-10-2-2", 4000),
+        "10000": ("warehouse-20-40-10-2-2", 10000)}
+DEFAULT_ROWS = ["1000", "4000"]
 
 
 def _cpu_s() -> float:
@@ -100,9 +104,10 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(run_row(*ROWS[key], steps, spec, seed)))
         return 0
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=sorted(ROWS))
+    parser.add_argument("--rows", nargs="+", choices=sorted(ROWS), default=DEFAULT_ROWS)
     parser.add_argument("--steps-1000", type=int, default=1000)
     parser.add_argument("--steps-4000", type=int, default=200)
+    parser.add_argument("--steps-10000", type=int, default=100)
     parser.add_argument("--policy", default="pibt")
     parser.add_argument("--baseline", default="pibt:fill_budget=all",
                         help="second policy run side by side ('none': skip)")
@@ -122,7 +127,7 @@ def main(argv: list[str] | None = None) -> int:
           "| peak MiB | load |")
     print("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     for key in args.rows:
-        steps = args.steps_1000 if key == "1000" else args.steps_4000
+        steps = {"1000": args.steps_1000, "4000": args.steps_4000}.get(key, args.steps_10000)
         for spec, tree in specs:
             time.sleep(args.gap)
             r = _in_fresh_process(key, steps, spec, args.seed, tree)
