@@ -6,7 +6,7 @@ symmetric on a 4-connected grid, so the table from a goal is also the table *to*
 exact single-agent cost-to-go that the env's observations, the planners' heuristics and the
 instance validation all share.
 
-Two ways to hold many tables:
+Three ways to hold many tables:
 
 * :meth:`GridMap.distance_matrix <mapf_env.core.grid.GridMap.distance_matrix>` and
   :meth:`Instance.heuristics <mapf_env.core.instance.Instance.heuristics>`: int32 rows with
@@ -17,6 +17,13 @@ Two ways to hold many tables:
   is the type's largest value), filled in place by one numba call per batch, and refilled only
   for rows whose source changed. Numba kernels index ``table[row, cell]`` directly and compare
   with ``unreachable`` (passed as an argument), never with ``UNREACHABLE``.
+* :class:`GoalRows`: a :class:`DistanceRows` whose slots are shared by the agents with the same
+  goal and kept as a cache after release (what the PIBT policy holds), filled within an optional
+  per-call budget.
+
+Rows are filled by :func:`bfs_fill_rows_grid` (one move byte per cell) on the package's grids and
+by the table-driven :func:`bfs_fill_rows` otherwise; a large batch is split over
+:func:`fill_threads` threads. Every way gives the same distances (tests against a naive BFS).
 """
 
 from __future__ import annotations
@@ -279,7 +286,6 @@ class DistanceRows:
         out = self.table.astype(np.int32)
         out[self.table == self.unreachable] = UNREACHABLE
         return out
-
 
 
 class GoalRows(DistanceRows):
