@@ -108,3 +108,17 @@ def test_aec_fingerprint_unchanged(name):
 def test_one_call_step_equals_the_general_path(name):
     assert parallel_fingerprint(CONFIGS[name], episodes=2) == parallel_fingerprint(
         CONFIGS[name], episodes=2, general=True)
+
+
+def test_world_views_stay_on_their_blocks_after_pickling():
+    import pickle
+
+    env = mapf_env.parallel_env(**CONFIGS["stay"])
+    env.reset(seed=0)
+    env.step({})
+    for world in (env._world, pickle.loads(pickle.dumps(env))._world):
+        assert np.shares_memory(world.positions, world.agent_i32)
+        assert np.shares_memory(world.live_rows, world.agent_bool)
+        assert np.shares_memory(world.agent_grid, world.pad_maps)
+        assert world.tables is not None and np.shares_memory(world._dist_rows, world.tables)
+        assert np.shares_memory(world.distances_t, world.tables)

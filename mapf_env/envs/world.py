@@ -30,7 +30,11 @@ _VIEW_NAMES = frozenset({name for names in _BLOCKS.values() for name in names}
 class MAPFWorld:
     """State of ``num_envs`` envs of ``config.num_agents`` agents on one map.
 
-    Attributes (``E`` envs, ``N`` agents, ``C`` cells; all numpy arrays, updated in place):
+    Attributes (``E`` envs, ``N`` agents, ``C`` cells; all numpy arrays, updated in place;
+    most are views of a few blocks, ``agent_i32`` ``(8, E, N)``, ``agent_bool``, ``agent_i8``,
+    ``cell_i32``, ``env_i32``, ``env_bool``, ``pad_maps`` and ``tables``, whose rows are named
+    in :mod:`mapf_env.envs.kernels` (``AGENT_I32`` ...): rebinding an attribute would detach
+    it from its block, so they are only ever written in place):
         positions, goals: ``(E, N)`` int32 flat cell ids.
         active: ``(E, N)`` bool, False once removed (``on_goal="remove"``).
         at_goal: ``(E, N)`` bool, whether the agent stands on its goal.
@@ -49,6 +53,7 @@ class MAPFWorld:
             the padded cell marked per agent (-1: none): a cache the observation kernel keeps
             in step with ``positions`` and ``active``.
         invalid, collided: ``(E, N)`` bool flags of the last step.
+        live_rows: ``(E, N)`` bool scratch: the rows the one-call step observed.
         rewards: ``(E, N)`` float32 of the last step.
         terminated, truncated: ``(E, N)`` bool of the last step.
         step_count, num_on_goal: ``(E,)`` int32 (steps of the current episode, agents on goal).
