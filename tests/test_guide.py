@@ -3,6 +3,9 @@ it ranks, when paths are replanned, and the ``guide`` options of ``pibt`` and ``
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import numpy as np
 import pytest
 from test_shield import FixedScores
@@ -175,3 +178,27 @@ def test_guide_specs():
         make_policy("pibt:guide=true:lanes=2")
     with pytest.raises(MapfEnvError):
         make_policy("learned:guide=maybe")
+
+
+POGEMA_TEXT = (Path(os.environ.get("MAPF_ENV_POGEMA", Path(__file__).resolve().parents[1] / ".."
+                                   / "shared" / "pogema-warehouse")) / "wfi_warehouse.pogema.txt")
+
+
+@pytest.mark.skipif(not POGEMA_TEXT.exists(), reason="needs ../shared/pogema-warehouse")
+def test_guide_planning_returns_where_scatters_pass_rule_does_not_stop():
+    """On this instance Scatter's collision total goes negative after two passes, and its
+    stop rule alone never fires (docs/rl.md); GuidePaths bounds the passes, so it returns and
+    every agent has a guide path from its start."""
+    from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance
+
+    pmap = parse_pogema_map(experiment_layout(POGEMA_TEXT.read_text()), name="wfi_warehouse")
+    grid = pmap.grid
+    starts, seqs = pogema_instance(pmap, 128, 1005, lifelong=False)
+    inst = Instance(grid, grid.cell_ids(np.array(starts)),
+                    grid.cell_ids(np.array([q[0] for q in seqs])))
+    guide = GuidePaths(128, grid.num_cells, seed=5)
+    rows = np.arange(128)
+    assert guide.update(grid.neighbors, inst.goal_distances(), rows, inst.starts,
+                        inst.goals) == 128
+    nxt = guide.next_cells(rows, inst.starts)
+    assert (nxt >= 0).all()
