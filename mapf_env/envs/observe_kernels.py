@@ -16,6 +16,12 @@ OBS_OBSTACLES, OBS_AGENTS, OBS_GOAL, OBS_COST_TO_GO = 0, 1, 2, 3
 NUM_OBS_CHANNELS = 4
 
 
+# ``fastmath=True`` on observe_kernel and its helpers: ``_observe_row`` needs it for its cost-to-go,
+# and LLVM does not inline a function into one with other fast-math attributes, so without it
+# on the callers each agent's row and window refresh paid a call (about 8 % of the observation
+# kernel at 10 and 100 agents). The callers do no float arithmetic (stores of 0 and 1, exact
+# uint16 -> float32 conversions), so their results are unchanged bit for bit.
+
 # The observation kernels read maps padded by ``r`` cells on every side (obstacle, no agent, no
 # distance), so each window row is one contiguous run of ``2r+1`` cells with no bounds checks, and
 # index them with unsigned integers: numba then skips its negative-index wraparound and the short
@@ -39,7 +45,7 @@ def cell_geometry(height: int, width: int, radius: int) -> np.ndarray:
     return geom
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=True)
 def _sync_agent_grid(agent_grid, agent_mark, e, positions, active, geom):
     """Make ``agent_grid[e]`` (padded, 1.0 where a live agent stands) match env ``e``.
 
@@ -72,7 +78,7 @@ def _load_line(win, row, dst, stride, table, start, size):
         win[r, d + k * st] = np.float32(table[r, src + k])
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=True)
 def _refresh_window(dist_rows, dist_cols, geom, wp, hp, row, p, cached_at, win, window):
     """Make ``win[row]`` (flat ``S*S`` float32 distances around ``cached_at``) the window at ``p``.
 
@@ -157,7 +163,7 @@ def _observe_row(blocked_pad, agent_grid, win, e, geom, p, wp, window, row, out)
         out[r, ctg0 + k] = min(one, max(-one, (win[r, k] - d0) * scale))
 
 
-@nb.njit(cache=True, nogil=True)
+@nb.njit(cache=True, nogil=True, fastmath=True)
 def observe_kernel(blocked_pad, agent_grid, agent_mark, dist_rows, dist_cols, geom, wp,
                    positions, goals, active, rows, windows, window_at, window, env_mask,
                    zero_others, out):
