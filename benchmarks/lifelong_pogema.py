@@ -27,6 +27,8 @@ conflicts, so for them the two rules execute the same moves (docs/lifelong.md).
     python benchmarks/lifelong_pogema.py --model runs/policy.zip   # add a learned policy
     python benchmarks/lifelong_pogema.py --json out.json --chart throughput.png
     python benchmarks/lifelong_pogema.py --layout raw              # the shared file's marking
+    python benchmarks/lifelong_pogema.py --seeds 16 --policies --extra-json a.json b.json \
+        --chart-counts chart.png                                   # tabulate / chart saved runs
 """
 
 from __future__ import annotations
@@ -137,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="which marking of the map's start/goal cells (module docstring)")
     parser.add_argument("--agents", type=int, nargs="+", default=list(COUNTS))
     parser.add_argument("--seeds", type=int, default=128, help="first N seeds (default 128)")
-    parser.add_argument("--policies", nargs="+", default=["pibt", "rhcr"])
+    parser.add_argument("--policies", nargs="*", default=["pibt", "rhcr"],
+                        help="policies to run (none: only tabulate/chart --extra-json)")
     parser.add_argument("--model", help="a learned policy (*.zip) to add")
     parser.add_argument("--time-limit", type=float, default=1.0,
                         help="seconds per planner call for planning policies (default 1)")
@@ -145,9 +148,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--chart", help="write a throughput-over-steps chart (largest count)")
     parser.add_argument("--chart-counts", help="write a mean-throughput-per-agent-count chart "
                                                "(ours, the published means, the free-flow bound)")
-    parser.add_argument("--extra-json", help="an earlier run's --json: its policies that this "
-                                             "run does not rerun join the table and the chart "
-                                             "(same seeds and counts required)")
+    parser.add_argument("--extra-json", nargs="+", default=[],
+                        help="earlier runs' --json files: their policies that this run does not "
+                             "rerun join the table and the chart (same seeds and layout; the "
+                             "first file that has a policy wins)")
     parser.add_argument("--extra-policies", nargs="+",
                         help="only these policies from --extra-json (default: all not rerun)")
     args = parser.parse_args(argv)
@@ -185,17 +189,17 @@ def main(argv: list[str] | None = None) -> int:
                   f"{max(r[1] for r in rows):.2f} s, failed calls {sum(r[2] for r in rows)}, "
                   f"collisions {sum(r[3] for r in rows)}", flush=True)
 
-    if args.extra_json:
-        earlier = json.loads(Path(args.extra_json).read_text())
+    for extra in args.extra_json:
+        earlier = json.loads(Path(extra).read_text())
         if earlier["seeds"] != args.seeds or earlier.get("layout") != args.layout:
-            raise SystemExit(f"{args.extra_json}: expected {args.seeds} seeds, {args.layout} "
-                             f"layout; found {earlier['seeds']}, {earlier.get('layout')}")
+            raise SystemExit(f"{extra}: expected {args.seeds} seeds, {args.layout} layout; "
+                             f"found {earlier['seeds']}, {earlier.get('layout')}")
         for spec, per_count in earlier["policies"].items():
             wanted = args.extra_policies is None or spec in args.extra_policies
             if wanted and spec not in specs and all(str(n) in per_count for n in args.agents):
                 results["policies"][spec] = {n: per_count[str(n)] for n in args.agents}
                 specs.append(spec)
-                print(f"{spec}: from {args.extra_json}")
+                print(f"{spec}: from {extra}")
 
     print(f"\nmean throughput over the first {args.seeds} seeds (POGEMA lifelong warehouse, "
           f"{STEPS} steps); published: 128 seeds of POGEMA's earlier instances\n")

@@ -27,6 +27,11 @@ SIPP's, node for node (``tests/test_rhcr.py``).
 
 The other agents, roles, reservation table and resumable-kernel scheme are SIPP's; the interval
 loading and move lookups are its kernels (:mod:`~mapf_env.planners.kernels.intervals`).
+
+Why a second kernel instead of a leg index in :func:`~mapf_env.planners.sipp.sipp_search`:
+that one-goal kernel is the hot path of prioritized planning, PBS and LNS, and the leg costs
+every node a pool column and ``K`` best-node slots per interval. With one goal this kernel
+expands the same nodes (tested), so the two can merge if that cost proves negligible.
 """
 
 from __future__ import annotations
