@@ -100,7 +100,8 @@ def test_lacam__warehouse_first_solution_and_anytime(warehouse_map):
     polished = make_planner("lacam").solve(inst, time_limit=60.0, seed=0)
     _check(inst, polished)
     assert polished.stats.extra["first_sum_of_costs"] == raw.stats.sum_of_costs
-    assert polished.stats.extra["polish_steps"] == 40
+    # 40 steps, fewer when 8 in a row were rejected
+    assert 8 <= polished.stats.extra["polish_steps"] <= 40
     assert polished.stats.sum_of_costs <= raw.stats.sum_of_costs
 
 

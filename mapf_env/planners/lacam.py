@@ -64,6 +64,8 @@ RANDOM_INSERT_INIT = 0.001  # known successor: push the start instead (lacam3 CL
 RANDOM_PICK = 0.01          # after a solution: expand a random open node (lacam3 default)
 LNS_SHARE = 4.0             # anytime: seconds of LNS per second of LaCAM* search
 POLISH_MAX_AGENTS = 500     # first-solution mode: LNS polish only up to this many agents
+POLISH_PATIENCE = 8         # ... and it stops after this many rejected steps in a row (at
+                            # N = 100 the guide paths leave little to improve: 30 % less time)
 
 
 class LaCAM:
@@ -94,8 +96,9 @@ class LaCAM:
             threads; here sequential).
         refine: in anytime mode, interleave LNS (:mod:`mapf_env.planners.lns`) with the
             LaCAM* search (default True; lacam3's refiners).
-        polish: first-solution mode only: this many LNS steps on the first solution before it
-            is returned (default 40; 0 returns the search's solution as found). The SOC never
+        polish: first-solution mode only: up to this many LNS steps on the first solution
+            before it is returned, fewer once 8 in a row were rejected (default 40; 0 returns
+            the search's solution as found). The SOC never
             rises; ``stats.extra["first_sum_of_costs"]`` keeps the search's own SOC. Skipped
             above :data:`POLISH_MAX_AGENTS` agents (LNS's int32 distance tables and SIPP steps
             grow with N) and when the time limit is reached.
@@ -318,13 +321,15 @@ class _Search:
 
     def polish(self, steps: int) -> None:
         """First-solution mode: up to ``steps`` LNS steps on the best solution (stopping at the
-        time limit); the result replaces it only when its SOC is lower."""
+        time limit, or after :data:`POLISH_PATIENCE` rejected steps in a row); the result
+        replaces it only when its SOC is lower."""
         t0 = self.deadline.elapsed()
         refiner = LNSRefiner(self.instance, self.best_paths, self.rng)
+        fails = 0
         for _ in range(steps):
-            if self.deadline.expired():
+            if self.deadline.expired() or fails >= POLISH_PATIENCE:
                 break
-            refiner.step(self.deadline.end)
+            fails = 0 if refiner.step(self.deadline.end) else fails + 1
         self.consider(list(refiner.paths))
         self.stats.extra["polish_steps"] = refiner.steps
         self.stats.extra["polish_accepted"] = refiner.accepted
