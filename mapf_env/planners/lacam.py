@@ -66,6 +66,7 @@ LNS_SHARE = 4.0             # anytime: seconds of LNS per second of LaCAM* searc
 POLISH_MAX_AGENTS = 500     # first-solution mode: LNS polish only up to this many agents
 POLISH_PATIENCE = 8         # ... and it stops after this many rejected steps in a row (at
                             # N = 100 the guide paths leave little to improve: 30 % less time)
+WIDE_MAX_AGENTS = 1000      # guide paths: margin 30, weight 12 up to this many agents
 
 
 class LaCAM:
@@ -76,12 +77,14 @@ class LaCAM:
             stop at the first solution, as an expert in the env loop wants).
         swap: lacam3's swap operation inside PIBT (default True).
         scatter: guide paths (SUO) that PIBT prefers (default True).
-        scatter_margin: guide paths are at most this much longer than shortest (lacam3: 10;
-            default 30, which ``scatter_weight`` makes affordable).
+        scatter_margin: guide paths are at most this much longer than shortest (None: 30 up
+            to :data:`WIDE_MAX_AGENTS` agents, which ``scatter_weight`` makes pay off, and
+            lacam3's 10 above, where the wider searches would cost seconds).
         scatter_weight: each guide-path search minimises ``length + scatter_weight x
-            collisions`` (default 12: a detour of up to 12 moves to avoid one predicted
-            collision); 0 is lacam3's order, fewest collisions first and then length, which
-            with a wide margin buys long detours against single collisions.
+            collisions`` (None: 12 up to :data:`WIDE_MAX_AGENTS` agents, a detour of up to 12
+            moves to avoid one predicted collision, and 0 above); 0 is lacam3's order, fewest
+            collisions first and then length, which with a wide margin buys long detours
+            against single collisions.
         scatter_best: keep the guide paths of the pass with the fewest collisions (then the
             shortest), and once a pass is collision-free go on while passes shorten the paths
             (default True; False: lacam3's, the last pass).
@@ -114,7 +117,8 @@ class LaCAM:
     name = "lacam"
 
     def __init__(self, *, anytime: bool = False, swap: bool = True, scatter: bool = True,
-                 scatter_margin: int = 30, scatter_weight: int = 12, scatter_best: bool = True,
+                 scatter_margin: int | None = None, scatter_weight: int | None = None,
+                 scatter_best: bool = True,
                  scatter_gain: float = 0.05,
                  scatter_deep: bool | None = None, scatter_share: float | None = None,
                  pibt_num: int = 1, refine: bool = True,
@@ -124,16 +128,16 @@ class LaCAM:
             raise PlannerError(f"expected max_nodes >= 1 or None, found {max_nodes}")
         if int(pibt_num) < 1:
             raise PlannerError(f"expected pibt_num >= 1, found {pibt_num}")
-        if int(scatter_margin) < 0:
+        if scatter_margin is not None and int(scatter_margin) < 0:
             raise PlannerError(f"expected scatter_margin >= 0, found {scatter_margin}")
-        if int(scatter_weight) < 0:
+        if scatter_weight is not None and int(scatter_weight) < 0:
             raise PlannerError(f"expected scatter_weight >= 0, found {scatter_weight}")
-        self.scatter_weight = int(scatter_weight)
+        self.scatter_weight = None if scatter_weight is None else int(scatter_weight)
         self.scatter_best = bool(scatter_best)
         self.anytime = bool(anytime)
         self.swap = bool(swap)
         self.scatter = bool(scatter)
-        self.scatter_margin = int(scatter_margin)
+        self.scatter_margin = None if scatter_margin is None else int(scatter_margin)
         if not 0.0 <= float(scatter_gain) < 1.0:
             raise PlannerError(f"expected 0 <= scatter_gain < 1, found {scatter_gain}")
         self.scatter_gain = float(scatter_gain)
@@ -233,13 +237,20 @@ class _Search:
             if share is None:
                 share = 0.5 if self.n <= 1000 else 1.0 / 3.0
             budget = Deadline(max(1e-6, deadline.remaining() * share))
+            wide = self.n <= WIDE_MAX_AGENTS
+            margin = planner.scatter_margin
+            if margin is None:
+                margin = 30 if wide else 10
+            weight = planner.scatter_weight
+            if weight is None:
+                weight = 12 if wide else 0
             self.scatter = Scatter(self.neighbors, self.dist, instance.starts, self.goals,
-                                   margin=planner.scatter_margin, rng=rng, deadline=budget,
+                                   margin=margin, rng=rng, deadline=budget,
                                    min_gain=planner.scatter_gain,
                                    deeper_first=(self.n > 1000 if planner.scatter_deep is None
                                                  else planner.scatter_deep),
                                    keep_best=planner.scatter_best,
-                                   collision_weight=planner.scatter_weight)
+                                   collision_weight=weight)
             stats.phase_s["scatter"] = budget.elapsed()
             stats.extra["scatter_collisions"] = self.scatter.collisions
             stats.extra["scatter_passes"] = self.scatter.passes
