@@ -81,16 +81,21 @@ def parse_args(argv: list[str] | None) -> argparse.Namespace:
                         "and timers) reads CPU time; lacam3's figures stay its own")
     p.add_argument("--opt", action="append", default=[], metavar="KEY=VALUE",
                    help="LaCAM option for the first/generated sections (repeatable)")
+    p.add_argument("--lacam3-seed", type=int, default=None,
+                   help="lacam3's seed (default: --seed), e.g. to hold lacam3 at seed 0 while "
+                        "ours runs other seeds")
     p.add_argument("--lacam3-seeds", default="",
                    help="first section: also run lacam3 --no-star with these seeds (comma-"
                         "separated) and count the files where that seed's SOC is <= the "
-                        "--seed run's: the noise floor of a per-file comparison")
+                        "--lacam3-seed run's: the noise floor of a per-file comparison")
     args = p.parse_args(argv)
     args.agents = [int(a) for a in args.agents.split(",") if a]
     args.scen = [int(k) for k in args.scen.split(",") if k]
     args.anytime_agents = [int(a) for a in args.anytime_agents.split(",") if a]
     args.sections = set(args.sections.split(","))
     args.lacam3_seeds = [int(k) for k in args.lacam3_seeds.split(",") if k.strip()]
+    if args.lacam3_seed is None:
+        args.lacam3_seed = args.seed
     args.lacam_opts = {}
     for item in args.opt:
         key, _, value = item.partition("=")
@@ -212,7 +217,7 @@ def step_time(inst: Instance, swap: bool, seed: int) -> float:
 
 def section_first(args, grid, scens, map_path, scen_paths) -> None:
     print(f"\n## LaCAM first solution vs lacam3 --no-star (limit {args.time_limit:g} s)")
-    other = "".join(f" | lacam3 -s {k} <= -s {args.seed}" for k in args.lacam3_seeds)
+    other = "".join(f" | lacam3 -s {k} <= -s {args.lacam3_seed}" for k in args.lacam3_seeds)
     print("| N | files | ours solved | ours median s (wall / CPU) | lacam3 solved "
           "| lacam3 median s (comp_time / CPU) | lacam3 in issue | ours SOC even-1 "
           "| lacam3 SOC even-1 | mean SOC ours / lacam3 | files ours <= lacam3 "
@@ -244,7 +249,8 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
                 if path.stem.endswith("even-1"):
                     soc1 = str(r["soc"])
             if args.lacam3:
-                c = run_lacam3(args.lacam3, map_path, path, n, args.time_limit, args.seed, False)
+                c = run_lacam3(args.lacam3, map_path, path, n, args.time_limit, args.lacam3_seed,
+                               False)
                 if c.get("solved"):
                     cpp_ok += 1
                     cpp_t.append(c["comp_time"] / 1000.0)
@@ -279,7 +285,7 @@ def section_first(args, grid, scens, map_path, scen_paths) -> None:
     if args.lacam3:
         print(f"all files: ours <= lacam3 {totals['ours']}/{totals['files']}, raw search <= "
               f"lacam3 {totals['raw']}/{totals['files']}"
-              + "".join(f", lacam3 -s {k} <= -s {args.seed} {totals[k]}/{totals['files']}"
+              + "".join(f", lacam3 -s {k} <= -s {args.lacam3_seed} {totals[k]}/{totals['files']}"
                         for k in args.lacam3_seeds), flush=True)
 
 

@@ -248,7 +248,7 @@ class Scatter:
         margin: allowed extra length over the shortest path (lacam3: 10).
         rng: planning-order randomness.
         deadline: stop between chunks of agents when it expires (the paths so far are kept;
-            with ``keep_best``, those of the best full pass when there is one).
+            with ``keep_best``, the best pass's when those are better).
         max_passes: at most this many passes (None: until the count stops falling).
         min_gain: after two passes, stop when a pass lowers the collision count by less than
             this fraction (0: lacam3's rule, repeat while it falls at all).
@@ -329,10 +329,14 @@ class Scatter:
                     break
             if max_passes is not None and self.passes >= max_passes:
                 break
-        if kept is not None:  # the best full pass (a pass cut by the deadline is a mix)
+        # keep_best: back to the best pass unless the paths now are better (after a pass cut
+        # by the deadline they are a mix, whose collision total is still exact)
+        if kept is not None and (total, int(self.lengths.sum())) > (kept[0], kept[1]):
             best = kept[0]
             self.flat[:] = kept[2]
             self.lengths[:] = kept[3]
+        elif kept is not None:
+            best = total
         self.collisions = int(total if best is None else best)
         size = 1
         while size < 2 * max(1, int(self.lengths.sum())):
