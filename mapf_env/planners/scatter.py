@@ -298,7 +298,7 @@ class Scatter:
         kept = None  # keep_best: (collisions, length, flat, lengths) of the best full pass
         while True:
             order = rng.permutation(n)
-            last = total
+            last = max(total, 0)
             expired = False
             for lo in range(0, n, chunk):
                 if deadline is not None and deadline.expired():
@@ -311,33 +311,37 @@ class Scatter:
             self.passes += 1
             if expired:
                 break
-            best = total
+            # the running total is kept by differences, and the swap test above is approximate
+            # (it needs one agent on each cell), so the total can drift, even below zero: it is
+            # read as at least 0, which also keeps every stop rule finite
+            count_now = max(total, 0)
+            best = count_now
             if not keep_best:
                 # lacam3 repeats while the count falls; we also stop once a pass gains < 5 %
                 # (late passes at high density cost a full pass each and change the SOC little)
-                if total == 0 or (self.passes >= 2 and total >= (1.0 - min_gain) * last):
+                if count_now == 0 or (self.passes >= 2 and count_now >= (1.0 - min_gain) * last):
                     break
             else:
                 # the best pass so far is kept; passes go on while they beat it by min_gain,
                 # and once collision-free while they shorten the paths
                 length = int(self.lengths.sum())
-                gain = kept is None or total < (1.0 - min_gain) * kept[0] or (
-                    total == 0 and length < kept[1])
-                if kept is None or (total, length) < (kept[0], kept[1]):
-                    kept = (total, length, self.flat.copy(), self.lengths.copy())
+                gain = kept is None or count_now < (1.0 - min_gain) * kept[0] or (
+                    count_now == 0 and length < kept[1])
+                if kept is None or (count_now, length) < (kept[0], kept[1]):
+                    kept = (count_now, length, self.flat.copy(), self.lengths.copy())
                 if self.passes >= 2 and not gain:
                     break
             if max_passes is not None and self.passes >= max_passes:
                 break
         # keep_best: back to the best pass unless the paths now are better (after a pass cut
-        # by the deadline they are a mix, whose collision total is still exact)
-        if kept is not None and (total, int(self.lengths.sum())) > (kept[0], kept[1]):
+        # by the deadline they are a mix, whose collision total is still kept)
+        if kept is not None and (max(total, 0), int(self.lengths.sum())) > (kept[0], kept[1]):
             best = kept[0]
             self.flat[:] = kept[2]
             self.lengths[:] = kept[3]
         elif kept is not None:
-            best = total
-        self.collisions = int(total if best is None else best)
+            best = max(total, 0)
+        self.collisions = int(max(total, 0) if best is None else best)
         size = 1
         while size < 2 * max(1, int(self.lengths.sum())):
             size *= 2
