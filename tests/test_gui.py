@@ -261,6 +261,8 @@ def test_named_specs_with_options_are_policies_not_model_files():
     assert session.set_policy("Learned in LaCAM") == "Learned in LaCAM"
     assert session.policy_spec == POLICY_CHOICES["Learned in LaCAM"] == "learned:shield=lacam"
     assert session._model_policy is None  # rebuilt per run, like every named policy
+    assert session.set_policy("PIBT + guide paths") == "PIBT + guide paths"
+    assert session.policy_spec == "pibt:guide=true"
     session.set_policy("PIBT:lanes=2")
     assert session.policy_spec == "pibt:lanes=2" and session._model_policy is None
 

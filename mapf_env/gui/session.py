@@ -42,6 +42,7 @@ POLICY_CHOICES: dict[str, str] = {
     "CBS": "cbs",
     "Prioritized (PP)": "pp",
     "PIBT": "pibt",
+    "PIBT + guide paths": "pibt:guide=true",
     "LaCAM": "lacam",
     "Learned (shielded)": "learned",
     "Learned in LaCAM": "learned:shield=lacam",
