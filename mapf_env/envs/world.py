@@ -30,7 +30,11 @@ _VIEW_NAMES = frozenset({name for names in _BLOCKS.values() for name in names}
 class MAPFWorld:
     """State of ``num_envs`` envs of ``config.num_agents`` agents on one map.
 
-    Attributes (``E`` envs, ``N`` agents, ``C`` cells; all numpy arrays, updated in place):
+    Attributes (``E`` envs, ``N`` agents, ``C`` cells; all numpy arrays, updated in place;
+    most are views of a few blocks, ``agent_i32`` ``(8, E, N)``, ``agent_bool``, ``agent_i8``,
+    ``cell_i32``, ``env_i32``, ``env_bool``, ``pad_maps`` and ``tables``, whose rows are named
+    in :mod:`mapf_env.envs.kernels` (``AGENT_I32`` ...): rebinding an attribute would detach
+    it from its block, so they are only ever written in place):
         positions, goals: ``(E, N)`` int32 flat cell ids.
         active: ``(E, N)`` bool, False once removed (``on_goal="remove"``).
         at_goal: ``(E, N)`` bool, whether the agent stands on its goal.
@@ -49,6 +53,7 @@ class MAPFWorld:
             the padded cell marked per agent (-1: none): a cache the observation kernel keeps
             in step with ``positions`` and ``active``.
         invalid, collided: ``(E, N)`` bool flags of the last step.
+        live_rows: ``(E, N)`` bool scratch: the rows the one-call step observed.
         rewards: ``(E, N)`` float32 of the last step.
         terminated, truncated: ``(E, N)`` bool of the last step.
         step_count, num_on_goal: ``(E,)`` int32 (steps of the current episode, agents on goal).
@@ -353,7 +358,9 @@ class MAPFWorld:
                          info_keys: np.ndarray) -> tuple:
         """The arguments of :func:`kernels.single_step_kernel` after ``obs_out, max_cycles``
         (env 0 of a world of one env, one goal per agent; the distance tables allocated and
-        current). They stay valid until :meth:`single_step_stale` says otherwise."""
+        current). They stay valid while the goals do not change (``_tables_stale`` stays
+        False: a reset sets it) and ``args[13] is self.tables`` (the tables were allocated
+        after)."""
         assert self.num_envs == 1 and not self.has_tasks
         if self._tables_stale:
             self._refresh_tables()
@@ -362,11 +369,6 @@ class MAPFWorld:
                 self.weights, self.config.remove_on_goal, self.pad_maps, self.tables,
                 self.geometry, self.padded_width, self.windows, self._window, cell_pattern,
                 info_keys)
-
-    def single_step_stale(self, args: tuple) -> bool:
-        """Whether ``args`` of :meth:`single_step_args` need rebuilding: the goals changed
-        since (a reset), or the tables were allocated."""
-        return self._tables_stale or args[13] is not self.tables   # 13: tables
 
     def _bad_action(self, actions: np.ndarray, row: int) -> None:
         e, i = divmod(row, self.num_agents)
