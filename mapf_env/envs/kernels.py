@@ -18,7 +18,9 @@ observed cell; after a one-cell move only the new edge line of the agent's table
 of the padded table, or of its transposed copy for a sideways move), so a step touches one or
 two cache lines per agent instead of a window's worth of table rows. Per-cell lookups
 (:func:`cell_geometry`) replace integer divisions. :func:`step_observe_kernel` fuses the step,
-the observations and the action masks into one call for the batched env.
+the observations and the action masks into one call for the batched env;
+:func:`single_step_kernel` the step, the observations and the info keys for the PettingZoo env,
+taking the world's arrays as the few blocks they are views of (fewer arguments to unbox).
 
 The step rule (DESIGN.md, "Actions and the step rule") is applied in four linear passes:
 

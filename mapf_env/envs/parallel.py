@@ -1,5 +1,6 @@
-# Over 500 lines: about 175 of them are the module docstring, which is the env's documentation
-# page (PettingZoo's convention); the code is under 500.
+# Over 500 lines: 175 of them are the module docstring, which is the env's documentation page
+# (PettingZoo's convention). The code, about 560 lines, is the one env class: spaces, read-outs,
+# reset, the step (a general path and the one-call path, _advance_fast), rendering, pickling.
 """MAPF: multi-agent path finding on a MovingAI grid map, as a PettingZoo ``ParallelEnv``.
 
 ==================  ===============================================================
@@ -195,6 +196,7 @@ from mapf_env.envs import kernels
 from mapf_env.envs import observations as obs_mod
 from mapf_env.envs.config import EnvConfig
 from mapf_env.envs.dense import DenseObserver
+from mapf_env.envs.infos import InfoTables
 from mapf_env.envs.rewards import RewardSpec
 from mapf_env.envs.tasks import TaskState
 from mapf_env.envs.world import MAPFWorld
@@ -207,38 +209,6 @@ if TYPE_CHECKING:
 AgentID = str
 #: ``observation=`` choices: the default 4-channel window, or :mod:`mapf_env.envs.dense`.
 OBSERVATION_KINDS = ("window", "dense")
-
-
-class _InfoTables:
-    """What an ``infos`` entry can hold, built once per env.
-
-    An entry is a function of the agent's cell only through its action mask, and a cell's mask
-    is one of ``2**5`` patterns (bit ``a`` set where action ``a`` stays on a free cell), so
-    there are ``2**5 * 16`` possible entries: one template each, indexed by the key of
-    :func:`kernels.info_keys_kernel` (``16 * pattern + 8 * visited + 4 * at_goal + 2 *
-    collided + invalid``, ``visited`` the checkpoints visited, 0 or 1 with one checkpoint per
-    agent; with several, ``goal_index`` and ``checkpoints_visited`` are set per agent).
-    Every step hands out copies of the templates: a copy is about 3x cheaper than building a
-    dict, and 256 templates (with 32 shared, read-only masks) stay in cache where one per cell
-    would not.
-    """
-
-    __slots__ = ("cell_pattern", "masks", "templates")
-
-    def __init__(self, static_masks: np.ndarray, with_mask: bool = True) -> None:
-        bits = np.int64(1) << np.arange(NUM_ACTIONS, dtype=np.int64)
-        self.cell_pattern = (static_masks.astype(np.int64) * bits).sum(axis=1)
-        table = ((np.arange(1 << NUM_ACTIONS)[:, None] & bits) > 0).astype(np.int8)
-        table.setflags(write=False)
-        self.masks: list[np.ndarray] = list(table)
-        self.templates: list[dict[str, Any]] = [
-            {"at_goal": bool(flags & 4), "collisions": (flags >> 1) & 1,
-             "invalid_action": bool(flags & 1), "action_mask": self.masks[pattern],
-             "goal_index": 0, "checkpoints_visited": (flags >> 3) & 1}
-            for pattern in range(1 << NUM_ACTIONS) for flags in range(16)]
-        if not with_mask:   # info_action_mask=False
-            for template in self.templates:
-                del template["action_mask"]
 
 
 class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
@@ -289,7 +259,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
         self._obs_shape = (cfg.num_agents, *(obs_mod.window_shape(cfg.obs_radius)
                                              if self._dense is None else self._dense.shape))
         self._info_action_mask = bool(info_action_mask)
-        self._info = _InfoTables(obs_mod.static_action_masks(cfg.grid), self._info_action_mask)
+        self._info = InfoTables(obs_mod.static_action_masks(cfg.grid), self._info_action_mask)
         self._info_keys = np.zeros(cfg.num_agents, dtype=np.int64)
         self._all_false = dict.fromkeys(self.possible_agents, False)
         self._zero_rewards = dict.fromkeys(self.possible_agents, 0.0)
@@ -765,7 +735,7 @@ class MAPFParallelEnv(ParallelEnv[AgentID, Any, int]):
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
-        self._info = _InfoTables(obs_mod.static_action_masks(self.config.grid),
+        self._info = InfoTables(obs_mod.static_action_masks(self.config.grid),
                                  state.get("_info_action_mask", True))
         if "_fast" not in state:   # pickled before the one-call step existed
             self._fast = False
