@@ -178,3 +178,16 @@ def test_rhcr_through_sequences__conflict_free_within_the_window(window):
         assert validate_solution(ends, result.paths, window=window) == []
         for path, seq in zip(result.paths, seqs, strict=True):
             assert _visits_in_order(path, [int(c) for c in seq])
+
+
+def test_rhcr_one_goal_sequences__same_plan_as_current_goals():
+    grid = mapf_env.maps.random_map(12, 12, 0.2, seed=3)
+    for seed in range(3):
+        inst = generate_instance(grid, 20, seed=seed)
+        planner = RHCR(window=5, period=5)
+        plain = planner.solve(inst, time_limit=600.0)
+        seqs = [np.array([g], dtype=np.int32) for g in inst.goals]
+        chained = planner.solve_sequences(inst, seqs, time_limit=600.0)
+        assert chained.status == plain.status
+        assert [p.tolist() for p in chained.paths] == [p.tolist() for p in plain.paths]
+        assert chained.stats.hl_expanded == plain.stats.hl_expanded
