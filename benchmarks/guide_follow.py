@@ -8,22 +8,27 @@ tie-breaking noise below the distance). Then one of these rules, and the env's s
 resolves whatever conflicts remain (claimants wait, a blocked chain waits):
 
 * ``none``: the intended moves as they are (the pure follower);
-* ``vertex``: of agents that intend the same cell only the one with the highest PIBT priority
-  (+1 per step off the goal) keeps its move, the others wait (the env would stop them all);
-* ``local``: ``vertex``, plus a one-level yield that a decentralized policy could learn from its
-  window: an agent that would swap cells with a higher-priority agent, or that waits (e.g. on
-  its goal) on a cell a higher-priority agent intends, steps to its best free neighbour cell
-  (no agent on it, no other agent intends it), else waits. Rules run in priority order, each
-  agent seeing the higher-priority agents' *final* moves (sequential: a one-level shield);
-* ``yield``: the same two rules decided by every agent at once from the others' *intended*
-  moves and priorities only (what an agent sees in a radius-2 window if its neighbours'
-  intentions and priorities are observable: decentralized, no sequential resolution).
+* ``vertex``: of agents that intend the same cell only the one with the highest priority keeps
+  its move, the others wait (the env would stop them all). Priority: PIBT's (+1 per step off
+  the goal, reset on it, initial distance / cells), ties broken by agent index;
+* ``local``: ``vertex``, plus a one-level yield: an agent that would swap cells with a
+  higher-priority agent, or that waits (e.g. on its goal) on a cell a higher-priority agent
+  intends, steps to its best free neighbour cell (no agent on it, no other agent intends it),
+  else waits. The rules run in priority order, each agent seeing the higher-priority agents'
+  *final* moves (sequential: a one-level shield, not a decentralized rule);
+* ``yield``: the same rules decided by every agent at once from the others' *intended* moves
+  and priorities only (all within distance 2: what a radius-2 window shows if the neighbours'
+  intended moves and priorities are observable; decentralized, no sequential resolution); of a
+  head-on pair the lower one steps aside, or, boxed in, the higher one does.
 
-Specs ``follow:rule=none|vertex|local|yield[:release=R][:off=model[:temp=T]]`` (``release``: guide
-release after R steps without progress, default 16 as the shipped shield, 0 never;
-``off=model``: an agent without a guide move takes the bundled model's sampled move, as
-``learned:shield=none``, instead of its greedy move; ``temp=T`` its sampling temperature); any other spec goes to ``make_policy``. Instances and columns as ``benchmarks/learned_guide.py`` (POGEMA draws 1000+k;
-CSR = success, ISR = mean fraction of agents on their goals at the end).
+Spec ``follow:rule=none|vertex|local|yield`` with options ``release=R`` (the guide release after
+R steps without progress; default 16, the shipped shield's; 0 never), ``jitter=P`` (an agent
+whose guide is released and whose move is a wait takes a random free neighbour cell with
+probability P; default 0), ``off=model`` (an agent without a guide move takes the bundled
+model's sampled move, as ``learned:shield=none``, instead of its greedy move) and ``temp=T``
+(that sampling's temperature). Any other spec goes to ``make_policy``. Instances as
+``benchmarks/learned_guide.py`` (POGEMA 1.4.0 draws with seeds 1000 + k, experiment marking, 128
+steps). CSR: share of episodes solved; ISR: mean share of agents on their goals at the end.
 
     python benchmarks/guide_follow.py pogema --agents 32,64,128 --seeds 0-31 \\
         --policies follow:rule=none,follow:rule=vertex,follow:rule=local,learned:shield=none
@@ -57,13 +62,14 @@ class GuideFollower(GuidePIBTPolicy):
     no shield."""
 
     def __init__(self, *, rule: str = "none", release_after: int = 16,
-                 seed: int | None = None, model: Any = None) -> None:
+                 seed: int | None = None, model: Any = None, jitter: float = 0.0) -> None:
         super().__init__(seed=seed, release_after=release_after,
                          name=f"follow:rule={rule}:release={release_after}")
         if rule not in RULES:
             raise ValueError(f"expected rule among {RULES}, found {rule!r}")
         self.rule = rule
         self.model = model   # a LearnedPolicy for the agents off their guide paths, or None
+        self.jitter = float(jitter)
 
     def reset(self, env: Any, seed: int | None = None) -> None:
         super().reset(env, seed)
@@ -88,11 +94,18 @@ class GuideFollower(GuidePIBTPolicy):
             if off.any():
                 scores = self.model.action_scores(env, dict.fromkeys(agents))
                 act[off] = self.model.choose(scores[off])
+        # ties (equal distances at the start, equal time off the goal) broken by agent index:
+        # two tied agents head-on would each wait for the other forever
+        priorities = priorities + 1e-6 * rows / max(1, len(self._agents))
         if self.rule in ("vertex", "local"):
             act = _local_rule(self._grid.neighbors, cells, prefs, act, priorities,
                               yield_moves=self.rule == "local")
         elif self.rule == "yield":
             act = _yield_rule(self._grid.neighbors, cells, prefs, act, priorities)
+        if self.jitter > 0:
+            assert self.guide is not None
+            act = _jitter(self._grid.neighbors, cells, act, self.guide.released[rows],
+                          self.jitter, self._rng)
         values = act.tolist()
         row = {agent: i for i, agent in enumerate(agents)}
         return {agent: values[row[agent]] if agent in row else 0 for agent in observations}
@@ -149,12 +162,30 @@ def _yield_rule(neighbors: np.ndarray, cells: np.ndarray, prefs: np.ndarray, act
     swap = (act != 0) & (j >= 0) & (target[np.maximum(j, 0)] == cells) \
         & (priorities[np.maximum(j, 0)] > priorities)
     pushed = (act == 0) & (top[cells] > priorities)
-    for i in np.flatnonzero(swap | pushed):   # step aside to the best free, unwanted cell
-        out[i] = 0
+
+    def aside(i: int) -> int:   # the best free, unwanted neighbour cell's move, 0 if none
         free = [(prefs[i, a], a) for a in range(1, neighbors.shape[1])
                 if (d := neighbors[cells[i], a]) >= 0 and here[d] < 0 and not intended[d]]
+        return max(free)[1] if free else 0
+
+    for i in np.flatnonzero(swap | pushed):
+        out[i] = aside(i)
+        if swap[i] and out[i] == 0:   # the lower one is boxed in: the higher one steps aside
+            out[j[i]] = aside(int(j[i]))
+    return out
+
+
+def _jitter(neighbors: np.ndarray, cells: np.ndarray, act: np.ndarray, released: np.ndarray,
+            p: float, rng: np.random.Generator) -> np.ndarray:
+    """Released agents that wait take a random unoccupied neighbour cell with probability p."""
+    out = act.copy()
+    here = np.zeros(neighbors.shape[0], dtype=bool)
+    here[cells] = True
+    for i in np.flatnonzero(released & (act == 0) & (rng.random(act.shape[0]) < p)):
+        free = [a for a in range(1, neighbors.shape[1])
+                if (d := neighbors[cells[i], a]) >= 0 and not here[d]]
         if free:
-            out[i] = max(free)[1]
+            out[i] = free[int(rng.integers(len(free)))]
     return out
 
 
@@ -165,7 +196,8 @@ def build(spec: str, seed: int):
     model = (make_policy(f"learned:shield=none:temperature={opts.get('temp', 1.0)}", seed=seed)
              if opts.get("off") == "model" else None)
     return GuideFollower(rule=opts.get("rule", "none"),
-                         release_after=int(opts.get("release", 16)), seed=seed, model=model)
+                         release_after=int(opts.get("release", 16)), seed=seed, model=model,
+                         jitter=float(opts.get("jitter", 0.0)))
 
 
 def run_one(make_env, spec: str, seed: int, inst) -> dict:
