@@ -10,6 +10,9 @@
   :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way corridor costs);
   ``"pibt:guide=true"`` (options ``guide_margin``, ``guide_release``) ->
   :class:`~mapf_env.policies.guide.GuidePIBTPolicy` (lacam3's guide paths, preferred first);
+  ``"pibt:guide=true:shield=none"`` (options ``rule``, ``jitter``; ``guide_release`` default
+  16) -> :class:`~mapf_env.policies.guide_follow.GuideFollowerPolicy`, the guide paths
+  followed without PIBT (an unshielded baseline);
 * ``"learned"`` -> the bundled learned model run through the collision shield
   (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"``
@@ -79,7 +82,8 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
         from mapf_env.policies.pibt import PIBTPolicy
 
         unknown = sorted(set(options) | set(planner_options))
-        known = ("swap", "fill_budget", "lanes", "guide", "guide_margin", "guide_release")
+        known = ("swap", "fill_budget", "lanes", "guide", "guide_margin", "guide_release",
+                 "shield", "rule", "jitter")
         unknown = [k for k in unknown if k not in known]
         if unknown:
             raise MapfEnvError(f"expected options of policy 'pibt' among {sorted(known)}, "
@@ -92,13 +96,28 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             if "fill_budget" in merged or "lanes" in merged:
                 raise MapfEnvError("expected 'guide' without 'lanes' or 'fill_budget' for "
                                    "policy 'pibt'")
+            shield = str(merged.get("shield", "pibt")).lower()
+            if shield not in ("pibt", "none"):
+                raise MapfEnvError(f"expected pibt:guide=true:shield=pibt or none, found "
+                                   f"{shield!r}")
+            if shield == "none":
+                from mapf_env.policies.guide_follow import GuideFollowerPolicy
+
+                return GuideFollowerPolicy(
+                    rule=str(merged.get("rule", "yield")), seed=seed, name=str(spec),
+                    jitter=float(merged.get("jitter", 0.0)),
+                    margin=int(merged.get("guide_margin", 10)),
+                    release_after=int(merged.get("guide_release", 16)))
+            if {"rule", "jitter"} & set(merged):
+                raise MapfEnvError("expected 'rule' and 'jitter' only with "
+                                   "pibt:guide=true:shield=none")
             return GuidePIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
                                    name=str(spec), margin=int(merged.get("guide_margin", 10)),
                                    release_after=int(merged.get("guide_release", 0)))
-        if merged.get("guide", False) is not False or {"guide_margin", "guide_release"} & set(
-                merged):
-            raise MapfEnvError(f"expected pibt:guide=true with guide_margin or guide_release, "
-                               f"found {spec!r}")
+        if merged.get("guide", False) is not False or {
+                "guide_margin", "guide_release", "shield", "rule", "jitter"} & set(merged):
+            raise MapfEnvError(f"expected pibt:guide=true with guide_margin, guide_release, "
+                               f"shield, rule or jitter, found {spec!r}")
         if "lanes" in merged:
             from mapf_env.policies.lanes import LanePIBTPolicy
 
