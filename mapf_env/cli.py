@@ -154,6 +154,12 @@ def _summary_chart(records: list, out: Path) -> list[Path]:
 # ---------------------------------------------------------------------------------------------
 # run
 # ---------------------------------------------------------------------------------------------
+#: Specs with options that ``run --help`` shows (tests/test_cli.py builds each one).
+POLICY_EXAMPLES = ("cbs:heuristic=wdg:reasoning=target+corridor", "pibt:guide=true",
+                   "pibt:fill_budget=all", "pibt:lanes=2", "rhcr:window=10:restarts=0",
+                   "learned:shield=lacam")
+
+
 def _configure_run(p: argparse.ArgumentParser) -> None:
     from mapf_env.policies import policy_choices
 
@@ -177,9 +183,10 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
                    help="one_shot: done when every checkpoint is visited; lifelong: new goals "
                         "until --max-cycles (default: one_shot)")
     p.add_argument("--policy", default="pbs",
-                   help=f"one of {', '.join(policy_choices())} (planners take options: "
-                        "cbs:heuristic=wdg:reasoning=target+corridor), or a trained model file "
-                        "(*.zip, needs the rl extra) (default: pbs)")
+                   help=f"one of {', '.join(policy_choices())}, with options after colons "
+                        f"({', '.join(POLICY_EXAMPLES)}; mapf_env.policies.make_policy lists "
+                        "them), or a trained model file (*.zip, needs the rl extra) "
+                        "(default: pbs)")
     _add_planning_options(p, time_limit=60.0)
     p.add_argument("--seed", type=int, default=None,
                    help="env.reset seed (default: the scenario file's own instance)")

@@ -9,7 +9,7 @@ import sys
 import pytest
 from conftest import data_file, needs
 
-from mapf_env.cli import build_parser, main
+from mapf_env.cli import POLICY_EXAMPLES, build_parser, main
 from mapf_env.evaluation import read_csv, read_json
 
 #: `run`, `demo` and `bench` write charts (matplotlib)
@@ -37,6 +37,17 @@ def test_cli__help_everywhere(command, capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith("usage: mapf-env")
+
+
+@pytest.mark.parametrize("spec", POLICY_EXAMPLES)
+def test_cli__run_help_policy_examples_are_policies(spec, capsys):
+    """Every spec that `run --help` shows builds a policy and is named in the help text."""
+    from mapf_env.policies import make_policy
+
+    assert make_policy(spec) is not None
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    assert spec in " ".join(capsys.readouterr().out.split())
 
 
 def test_cli__parser_lists_all_commands():

@@ -4,19 +4,25 @@
   :func:`mapf_env.planners.available_planners`) -> :class:`ExpertPolicy`, optionally with planner
   options after colons: ``"cbs:heuristic=wdg:reasoning=target+corridor"`` (values ``true``/``false``, ints,
   floats, else text; the whole spec becomes the policy's name);
-* ``"pibt"`` (options ``swap``, ``fill_budget``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`,
-  one PIBT step per env step with priorities kept across steps (``ExpertPolicy("pibt")`` would
-  rerun a whole PIBT plan every step); ``"pibt:lanes=2"`` ->
-  :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way corridor costs);
-  ``"pibt:guide=true"`` (options ``guide_margin``, ``guide_release``) ->
-  :class:`~mapf_env.policies.guide.GuidePIBTPolicy` (lacam3's guide paths, preferred first);
-* ``"learned"`` -> the bundled learned model run through the collision shield
+* ``"pibt"`` (options ``swap``, ``fill_budget=auto|all|k``: distance rows filled per step,
+  default ``auto``) -> :class:`~mapf_env.policies.pibt.PIBTPolicy`, one PIBT step per env step
+  with priorities kept across steps (``ExpertPolicy("pibt")`` would rerun a whole PIBT plan
+  every step); ``"pibt:lanes=2"`` -> :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way
+  corridor costs); ``"pibt:guide=true"`` (options ``guide_margin``, default 10, and
+  ``guide_release``, default 0: never) -> :class:`~mapf_env.policies.guide.GuidePIBTPolicy`
+  (lacam3's guide paths, preferred first); ``lanes``, ``guide`` and ``fill_budget`` exclude
+  each other;
+* ``"learned"`` -> the bundled learned model run through the collision shield with guide paths
   (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
-  ``heuristic_weight``, ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"``
-  plans with LaCAM whose PIBT calls rank moves by the model (:mod:`mapf_env.policies.learned_lacam`);
-* ``"rhcr"`` (``"rhcr:window=10:period=5"``, ``"rhcr:repair=false"``) ->
-  :class:`~mapf_env.policies.rhcr.RHCRPolicy`: the windowed PBS of
-  :mod:`mapf_env.planners.rhcr` every ``period`` steps, new goals repaired in between;
+  ``heuristic_weight``, ``fallback_after``, ``team_fallback_after``, ``guide``,
+  ``guide_weight``, ``guide_margin``, ``guide_release`` (defaults from the model card),
+  ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"`` plans with LaCAM
+  whose PIBT calls rank moves by the model (:mod:`mapf_env.policies.learned_lacam`);
+* ``"rhcr"`` (options ``window`` 20, ``period`` 5, ``lookahead`` (default ``period``),
+  ``lanes`` 2, ``plan_lanes`` ``auto``, ``crowded`` 0.04, ``restarts`` 3, ``repair``,
+  ``fallback``, ``max_hl_nodes`` 300) -> :class:`~mapf_env.policies.rhcr.RHCRPolicy`: the
+  windowed PBS of :mod:`mapf_env.planners.rhcr` every ``period`` steps through each agent's
+  upcoming goals, new goals repaired in between;
 * ``"random"`` -> :class:`RandomPolicy`;
 * a path to a saved model (``*.zip``) -> the loader registered for its suffix
   (:mod:`mapf_env.policies.loaders`; ``.zip``: ``mapf_env.rl.SB3Policy.load``, needs the ``rl``

@@ -56,8 +56,9 @@ warehouse) an episode therefore costs a handful of failed calls instead of one p
 agree, else wait; call PBS at the next step).
 
 ``make_policy("rhcr")`` returns this policy; ``"rhcr:repair=false"`` does not repair between
-replanning steps, ``"rhcr:lanes=0:lookahead=0"`` is the previous session's default, and ``"rhcr:max_hl_nodes=200"``
-bounds each PBS call by priority-tree nodes.
+replanning steps, ``"rhcr:window=10:lanes=0:lookahead=0:restarts=0"`` is the previous
+session's default (window 10, current goals only, no lanes, one PBS call per replanning step),
+and ``"rhcr:max_hl_nodes=200"`` bounds each PBS call by priority-tree nodes.
 """
 
 from __future__ import annotations
