@@ -5,7 +5,9 @@ infos and observations (quantised to 1/1000, so a last-bit difference of float a
 between CPUs cannot change it) of seeded episodes with random actions (invalid moves and
 conflicts included). The golden values were recorded before the one-call step
 (``MAPFParallelEnv._advance_fast``) existed; the step's speed-ups must leave them unchanged.
-The same runs are also compared with the general step path in the same process.
+The same runs are also compared with the general step path in the same process. Also here:
+the world's views stay on their blocks after pickling, the compiled-entry fallback, and the AEC
+env's forwarding of the core's read-outs.
 """
 
 from __future__ import annotations
@@ -122,3 +124,37 @@ def test_world_views_stay_on_their_blocks_after_pickling():
         assert np.shares_memory(world.agent_grid, world.pad_maps)
         assert world.tables is not None and np.shares_memory(world._dist_rows, world.tables)
         assert np.shares_memory(world.distances_t, world.tables)
+
+
+def test_compiled_entry_matches_types_or_falls_back():
+    from mapf_env.envs import kernels
+
+    env = mapf_env.parallel_env(**CONFIGS["stay"])
+    env.reset(seed=0)
+    env.step({})
+    env.step({})
+    assert env._fast_fn is not kernels.single_step_kernel   # the entry point is in use
+    w = env._world
+    keys = np.zeros(w.num_agents, dtype=np.int64)
+    call = (env._info.cell_pattern, w.positions, w.at_goal, w.collided, w.invalid,
+            w.task_cursor, True, keys)
+    kernels.info_keys_kernel(*call)   # compiled for these types
+    assert kernels.compiled_entry(kernels.info_keys_kernel, call) is not kernels.info_keys_kernel
+    wrong = (env._info.cell_pattern.astype(np.int32), *call[1:])   # a type never compiled
+    assert kernels.compiled_entry(kernels.info_keys_kernel, wrong) is kernels.info_keys_kernel
+    assert kernels.compiled_entry(len, call) is len   # not a dispatcher: itself
+
+
+def test_aec_env_reaches_every_public_read_out_of_the_core():
+    from pettingzoo import AECEnv
+
+    env = mapf_env.env(**CONFIGS["stay"])
+    env.reset(seed=0)
+    core = env.parallel
+    for name in dir(core):
+        if name.startswith("_") or hasattr(AECEnv, name) or name in vars(env):
+            continue
+        assert hasattr(env, name), name
+        if not callable(getattr(core, name)):
+            assert np.all(getattr(env, name) == getattr(core, name)), name
+    assert env.instance().num_agents == core.instance().num_agents
