@@ -234,7 +234,11 @@ def cmd_run(args: argparse.Namespace) -> int:
     if isinstance(policy, ExpertPolicy) and not args.no_warmup:
         # numba compilation / cache loading stays out of the recorded runtimes (as in demo)
         with compiling_notice():
-            warm_up([args.policy], args.map, args.scen)
+            # generated goal streams as in the run (lifelong RHCR's goal-sequence kernels)
+            tasks = {} if args.goals is None else {
+                "goals": args.goals, "num_checkpoints": args.checkpoints,
+                "task_mode": args.task_mode}
+            warm_up([args.policy], args.map, args.scen, env_options=tasks)
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on

@@ -121,6 +121,28 @@ def test_cli__run_random_with_replan_option(no_charts, tmp_path, capsys):
     assert _table_cell(capsys.readouterr().out, "overhead") == "-"
 
 
+
+@VIZ
+def test_cli__run_lifelong_rhcr_warms_up_on_goal_streams(no_charts, tmp_path, monkeypatch):
+    """The README's lifelong run: goals keep coming until --max-cycles; the warm-up runs on the
+    same generated goal streams (so their kernels compile outside the timed run)."""
+    import mapf_env.evaluation.warmup as warmup
+
+    seen, warm = [], warmup.warm_up
+
+    def recording(*args, **kwargs):
+        seen.append(kwargs.get("env_options"))
+        return warm(*args, **kwargs)
+
+    monkeypatch.setattr(warmup, "warm_up", recording)
+    out = tmp_path / "lifelong"
+    assert main(["run", "--map", "empty-8-8", "--agents", "4", "--goals", "random",
+                 "--task-mode", "lifelong", "--policy", "rhcr", "--max-cycles", "40",
+                 "--seed", "0", "--out", str(out), "--no-progress"]) == 0
+    (record,) = read_json(out / "episode.json")
+    assert record.num_steps == 40 and record.planner_calls > 0 and record.throughput > 0
+    assert seen == [{"goals": "random", "num_checkpoints": 1, "task_mode": "lifelong"}]
+
 @VIZ
 def test_cli__run_on_deviation(no_charts, tmp_path):
     out = tmp_path / "dev"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import mapf_env
 from mapf_env.core.grid import GridMap
 from mapf_env.evaluation import warmup
-from mapf_env.policies import ExpertPolicy, RandomPolicy
+from mapf_env.policies import ExpertPolicy, RandomPolicy, make_policy
 
 
 class ForeignPlanner:
@@ -59,3 +59,22 @@ def test_warm_up__one_step_episode_has_at_most_one_agent_per_8_free_cells(monkey
     monkeypatch.setattr(mapf_env, "parallel_env", recording)
     warmup.warm_up(["cbs"], "empty-8-8", None)
     assert sizes[:2] == [5, 8]
+
+
+
+def test_warm_up__env_options_reach_both_episodes(monkeypatch):
+    """`mapf-env run --goals ... --task-mode lifelong` warms up on goal streams: the env's
+    goal-stream kernels (envs/tasks.py) compile there, not in the timed run (a cold first
+    lifelong RHCR run spent 87 % of its episode outside the planner calls without)."""
+    modes, make = [], mapf_env.parallel_env
+
+    def recording(*args, **kwargs):
+        env = make(*args, **kwargs)
+        modes.append((kwargs.get("task_mode"), kwargs.get("goals")))
+        return env
+
+    monkeypatch.setattr(mapf_env, "parallel_env", recording)
+    policy = make_policy("rhcr")
+    assert warmup.warm_up([policy], "empty-8-8", None, max_cycles=16,
+                          env_options={"goals": "random", "task_mode": "lifelong"})
+    assert modes == [("lifelong", "random")] * 2 and policy.calls > 0

@@ -37,7 +37,8 @@ def _builtin_planner(policy: Any) -> bool:
 
 def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
             num_agents: int = 5, step_agents: int | None = 30, max_cycles: int = 64,
-            time_limit: float = 10.0, once: bool = False) -> bool:
+            time_limit: float = 10.0, once: bool = False,
+            env_options: dict[str, Any] | None = None) -> bool:
     """Run each policy through untimed episodes; returns whether any ran.
 
     Args:
@@ -54,6 +55,10 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
             skips it.
         once: skip a policy whose planner class was warmed up in this process already (the
             GUI's rule: every run would otherwise pay an episode).
+        env_options: further :func:`mapf_env.parallel_env` arguments of both episodes, e.g.
+            ``goals="warehouse", task_mode="lifelong"``: the env's goal-stream kernels
+            (:mod:`mapf_env.envs.tasks`), which a one-shot episode never calls, then compile
+            here and not inside a timed lifelong run.
     """
     import mapf_env
     from mapf_env.evaluation.runner import run_episode
@@ -69,15 +74,17 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
     if not chosen:
         return False
     map = _tiny_map() if map is None else map
+    extra = dict(env_options or {})
 
     def episodes(n: int, cycles: int) -> int:
         """Run every chosen policy once on ``n`` agents; returns the map's free cells."""
         try:
-            env = mapf_env.parallel_env(map, scenario, num_agents=n, max_cycles=cycles)
+            env = mapf_env.parallel_env(map, scenario, num_agents=n, max_cycles=cycles,
+                                        **extra)
         except MapfEnvError:   # a small scenario without that many agents: take all it has;
             # a small map without that many free cells (generated scenario): one agent
             env = mapf_env.parallel_env(map, scenario, max_cycles=cycles,
-                                        num_agents=None if scenario is not None else 1)
+                                        num_agents=None if scenario is not None else 1, **extra)
         try:
             for policy in chosen:
                 run_episode(env, policy, seed=0)   # a real episode resets the policy again
