@@ -198,8 +198,9 @@ def _configure_run(p: argparse.ArgumentParser) -> None:
     p.add_argument("--render", choices=("gif", "mp4"), default=None,
                    help="also write an animation of the episode (needs the render module)")
     p.add_argument("--no-warmup", action="store_true",
-                   help="skip the untimed warm-up of a planner policy (numba compilation or "
-                        "cache loading would then count in the first step's runtime)")
+                   help="skip the untimed warm-up of a planner or PIBT-based policy (numba "
+                        "compilation or cache loading would then count in the first step's "
+                        "runtime)")
     p.add_argument("--rosbag", type=Path, default=None, metavar="FOLDER",
                    help="also write the episode as a rosbag2 (MCAP storage) with the thesis's "
                         "ROS 2 topics into this new folder (needs the ros2 extra)")
@@ -222,23 +223,27 @@ def _animation_writer(kind: str) -> Any:
 def cmd_run(args: argparse.Namespace) -> int:
     import mapf_env
     from mapf_env.evaluation import run_episode, save_records
-    from mapf_env.evaluation.compile_notice import compiling_notice
+    from mapf_env.evaluation.compile_notice import cache_is_cold, compiling_notice
     from mapf_env.evaluation.progress import progress_bar
     from mapf_env.evaluation.report import episode_table
-    from mapf_env.evaluation.warmup import warm_up
+    from mapf_env.evaluation.warmup import own_one_step_policy, warm_up
     from mapf_env.policies import ExpertPolicy, make_policy
 
     save_animation = _animation_writer(args.render) if args.render else None
     policy = make_policy(args.policy, replan=args.replan, time_limit=args.time_limit,
                          switch=args.switch, seed=args.seed)
-    if isinstance(policy, ExpertPolicy) and not args.no_warmup:
-        # numba compilation / cache loading stays out of the recorded runtimes (as in demo)
-        with compiling_notice():
-            # generated goal streams as in the run (lifelong RHCR's goal-sequence kernels)
+    expert = isinstance(policy, ExpertPolicy)
+    if (expert or own_one_step_policy(policy)) and not args.no_warmup:
+        # numba compilation / cache loading stays out of the recorded runtimes (as in demo);
+        # PIBT, guide paths and the learned shield compile kernels too (a fresh install's
+        # pibt:guide=true run was otherwise silent for 10 s at its first step)
+        with compiling_notice(cold=cache_is_cold(planners=expert)):
+            # generated goal streams as in the run (the env's goal-stream kernels)
             tasks = {} if args.goals is None else {
                 "goals": args.goals, "num_checkpoints": args.checkpoints,
                 "task_mode": args.task_mode}
-            warm_up([args.policy], args.map, args.scen, env_options=tasks)
+            warm_up([args.policy], args.map, args.scen, env_options=tasks,
+                    one_step_policies=True)
     env = mapf_env.parallel_env(args.map, args.scen, num_agents=args.agents, buckets=args.buckets,
                                 max_cycles=args.max_cycles, on_goal=args.on_goal,
                                 # a learned policy sees windows of the radius it was trained on

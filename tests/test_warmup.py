@@ -6,7 +6,7 @@ from __future__ import annotations
 import mapf_env
 from mapf_env.core.grid import GridMap
 from mapf_env.evaluation import warmup
-from mapf_env.policies import ExpertPolicy, RandomPolicy, make_policy
+from mapf_env.policies import ExpertPolicy, PIBTPolicy, RandomPolicy, make_policy
 
 
 class ForeignPlanner:
@@ -78,3 +78,29 @@ def test_warm_up__env_options_reach_both_episodes(monkeypatch):
     assert warmup.warm_up([policy], "empty-8-8", None, max_cycles=16,
                           env_options={"goals": "random", "task_mode": "lifelong"})
     assert modes == [("lifelong", "random")] * 2 and policy.calls > 0
+
+
+def test_warm_up__one_step_policies_on_request(monkeypatch):
+    """PIBT-based policies compile numba kernels on their first step: `mapf-env run` warms them
+    up (one_step_policies=True); random and callable policies have nothing to compile."""
+    from mapf_env.policies import CallablePolicy
+
+    monkeypatch.setattr(warmup, "_WARMED", set())
+    kw = {"num_agents": 3, "step_agents": None, "max_cycles": 8}
+    assert not warmup.warm_up(["pibt"], "empty-8-8", **kw)    # planners only by default
+    steps, act = [], PIBTPolicy.act
+
+    def counting(self, env, observations):
+        steps.append(1)
+        return act(self, env, observations)
+
+    monkeypatch.setattr(PIBTPolicy, "act", counting)
+    assert warmup.warm_up(["pibt"], "empty-8-8", one_step_policies=True, **kw) and steps
+    assert warmup.warm_up(["pibt:guide=true"], "empty-8-8", one_step_policies=True, once=True,
+                          **kw)
+    assert not warmup.warm_up(["pibt:guide=true"], "empty-8-8", one_step_policies=True,
+                              once=True, **kw)                 # once per policy class
+    lazy = CallablePolicy(lambda env, obs: {a: 0 for a in env.agents})
+    assert not warmup.warm_up([RandomPolicy(), lazy], "empty-8-8", one_step_policies=True, **kw)
+    foreign = ExpertPolicy(ForeignPlanner(), time_limit=5.0)  # drives a planner, not ours
+    assert not warmup.warm_up([foreign], "empty-8-8", one_step_policies=True, **kw)

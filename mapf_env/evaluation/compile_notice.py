@@ -30,13 +30,18 @@ def _cached(dispatcher: object) -> bool | None:
     return os.path.exists(index)
 
 
-def cache_is_cold() -> bool:
-    """True when the step kernel of the env and the SIPP search of the planners have no cache
-    files yet (both are compiled by every warm-up)."""
+def cache_is_cold(planners: bool = True) -> bool:
+    """True when the step kernel of the env and (with ``planners``) the SIPP search of the
+    planners have no cache files yet (both are compiled by every planner warm-up; a PIBT-only
+    user never compiles SIPP, so a warm-up of one-step policies asks about the env's kernel
+    alone)."""
     from mapf_env.envs import kernels
-    from mapf_env.planners import sipp
 
-    states = [_cached(kernels.step_kernel), _cached(sipp.sipp_search)]
+    states = [_cached(kernels.step_kernel)]
+    if planners:
+        from mapf_env.planners import sipp
+
+        states.append(_cached(sipp.sipp_search))
     return any(state is False for state in states)
 
 

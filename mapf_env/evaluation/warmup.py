@@ -17,7 +17,7 @@ from typing import Any
 
 from mapf_env.errors import MapfEnvError
 
-__all__ = ["warm_up"]
+__all__ = ["own_one_step_policy", "warm_up"]
 
 #: built-in planner classes already warmed up in this process (for ``once=True``)
 _WARMED: set[type] = set()
@@ -35,17 +35,33 @@ def _builtin_planner(policy: Any) -> bool:
     return planner is not None and type(planner).__module__.startswith("mapf_env.planners.")
 
 
+def own_one_step_policy(policy: Any) -> bool:
+    """A policy class of :mod:`mapf_env.policies` that drives no planner and has kernels of
+    its own (PIBT, lanes, guide paths, the learned shield; not random or a wrapped callable)."""
+    module = type(policy).__module__
+    return getattr(policy, "planner", None) is None and module.startswith(
+        "mapf_env.policies.") and module not in ("mapf_env.policies.random",
+                                                 "mapf_env.policies.callable")
+
+
+def _warm_key(policy: Any) -> type:
+    """What ``once`` remembers: the planner class, or the policy class for one-step policies."""
+    return type(policy.planner) if _builtin_planner(policy) else type(policy)
+
+
 def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
             num_agents: int = 5, step_agents: int | None = 30, max_cycles: int = 64,
             time_limit: float = 10.0, once: bool = False,
-            env_options: dict[str, Any] | None = None) -> bool:
+            env_options: dict[str, Any] | None = None, one_step_policies: bool = False) -> bool:
     """Run each policy through untimed episodes; returns whether any ran.
 
     Args:
         policies: policy specs (``"pbs"``, ``"cbs:heuristic=wdg"``: built with
             :func:`~mapf_env.policies.make_policy` and ``time_limit``) or policy objects. Only
-            policies that drive a built-in planner (``mapf_env.planners``) are run: nothing else
-            has numba kernels to compile.
+            policies that drive a built-in planner (``mapf_env.planners``) are run, and with
+            ``one_step_policies`` also the package's own policies without one (PIBT, guide
+            paths, the learned shield: their numba kernels compile on the first step);
+            random, callable and foreign policies never.
         map, scenario: where to run (path, name or object, as the env takes them); ``map=None``
             is an empty 8x8 map with a generated scenario.
         num_agents: agents of the first episode (``max_cycles`` steps); where the map or the
@@ -65,11 +81,12 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
     from mapf_env.policies import make_policy
 
     chosen = [make_policy(p, time_limit=time_limit) if isinstance(p, str) else p for p in policies]
-    chosen = [p for p in chosen if _builtin_planner(p)]
+    chosen = [p for p in chosen
+              if _builtin_planner(p) or (one_step_policies and own_one_step_policy(p))]
     if once:
         with _WARM_LOCK:
-            fresh = [p for p in chosen if type(p.planner) not in _WARMED]
-            _WARMED.update(type(p.planner) for p in fresh)
+            fresh = [p for p in chosen if _warm_key(p) not in _WARMED]
+            _WARMED.update(_warm_key(p) for p in fresh)
         chosen = fresh
     if not chosen:
         return False
@@ -98,7 +115,8 @@ def warm_up(policies: Sequence[Any], map: Any = None, scenario: Any = None, *,
         # instance, and CBS spent its whole time limit there (a minute per sweep worker)
         episodes(min(step_agents, max(1, free // 8)), 1)
     for policy in chosen:
-        _solve_conflict_patterns(policy.planner, time_limit)
+        if _builtin_planner(policy):
+            _solve_conflict_patterns(policy.planner, time_limit)
     return True
 
 
