@@ -9,7 +9,7 @@ import sys
 import pytest
 from conftest import data_file, needs
 
-from mapf_env.cli import build_parser, main
+from mapf_env.cli import POLICY_EXAMPLES, build_parser, main
 from mapf_env.evaluation import read_csv, read_json
 
 #: `run`, `demo` and `bench` write charts (matplotlib)
@@ -37,6 +37,17 @@ def test_cli__help_everywhere(command, capsys):
     assert exc.value.code == 0
     out = capsys.readouterr().out
     assert out.startswith("usage: mapf-env")
+
+
+@pytest.mark.parametrize("spec", POLICY_EXAMPLES)
+def test_cli__run_help_policy_examples_are_policies(spec, capsys):
+    """Every spec that `run --help` shows builds a policy and is named in the help text."""
+    from mapf_env.policies import make_policy
+
+    assert make_policy(spec) is not None
+    with pytest.raises(SystemExit):
+        main(["run", "--help"])
+    assert spec in " ".join(capsys.readouterr().out.split())
 
 
 def test_cli__parser_lists_all_commands():
@@ -109,6 +120,28 @@ def test_cli__run_random_with_replan_option(no_charts, tmp_path, capsys):
     assert record.planner_calls == 0
     assert _table_cell(capsys.readouterr().out, "overhead") == "-"
 
+
+
+@VIZ
+def test_cli__run_lifelong_rhcr_warms_up_on_goal_streams(no_charts, tmp_path, monkeypatch):
+    """The README's lifelong run: goals keep coming until --max-cycles; the warm-up runs on the
+    same generated goal streams (so their kernels compile outside the timed run)."""
+    import mapf_env.evaluation.warmup as warmup
+
+    seen, warm = [], warmup.warm_up
+
+    def recording(*args, **kwargs):
+        seen.append(kwargs.get("env_options"))
+        return warm(*args, **kwargs)
+
+    monkeypatch.setattr(warmup, "warm_up", recording)
+    out = tmp_path / "lifelong"
+    assert main(["run", "--map", "empty-8-8", "--agents", "4", "--goals", "random",
+                 "--task-mode", "lifelong", "--policy", "rhcr", "--max-cycles", "40",
+                 "--seed", "0", "--out", str(out), "--no-progress"]) == 0
+    (record,) = read_json(out / "episode.json")
+    assert record.num_steps == 40 and record.planner_calls > 0 and record.throughput > 0
+    assert seen == [{"goals": "random", "num_checkpoints": 1, "task_mode": "lifelong"}]
 
 @VIZ
 def test_cli__run_on_deviation(no_charts, tmp_path):
