@@ -6,13 +6,14 @@ Runs policy specs, typically ``pibt:guide=true:shield=none:rule=R[:jitter=P]``
 ``local``, ``yield`` in its module docstring) against ``learned:shield=none``, on POGEMA 1.4.0's
 one-shot draws on the experiment marking, 128 steps: seeds 1000 + k (validation) or, with
 ``--evaluation``, the evaluation draws k of ``learned_vs_planners.py pogema --pogema-layout
-experiment`` (run once, after the configuration is fixed). A spec ending in ``:off=model`` (or
-``:off=model@T``, T the sampling temperature) gives the agents without a guide move the bundled
-model's sampled move instead of the greedy move. Columns: CSR (share of episodes solved), ISR
+experiment`` (run once, after the configuration is fixed); the policy is seeded with k.
+``learned:shield=none:guide=true[:jitter=P]`` is the same follower with the bundled model's
+sampled move for the agents without a guide move (instead of the greedy move). Columns: CSR (share of episodes solved), ISR
 (mean share of agents on their goals at the end), soc/lb over solved episodes.
 
     python benchmarks/guide_follow.py --agents 32,64,128 --seeds 0-31 --policies \
-        pibt:guide=true:shield=none:rule=none,pibt:guide=true:shield=none,learned:shield=none
+        pibt:guide=true:shield=none:rule=none,pibt:guide=true:shield=none,learned:shield=none,\
+        learned:shield=none:guide=true:jitter=0.2
 """
 
 from __future__ import annotations
@@ -35,18 +36,6 @@ from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_ins
 from mapf_env.policies import make_policy  # noqa: E402
 
 
-def build(spec: str, seed: int):
-    """The policy of ``spec`` (module docstring: ``:off=model[@T]``)."""
-    base, _, off = spec.partition(":off=")
-    if not off:
-        return make_policy(spec, seed=seed)
-    _, _, temp = off.partition("@")
-    model = make_policy(f"learned:shield=none:temperature={temp or 1.0}", seed=seed)
-    policy = make_policy(base, seed=seed)
-    policy.off_path = model
-    return policy
-
-
 def episodes(n: int, seeds: list[int], offset: int = 1000):
     """``(label, seed, make_env, instance)``: POGEMA 1.4.0's one-shot draw ``offset + k`` on the
     experiment marking for each ``k`` in ``seeds`` (offset 1000: validation; 0: the evaluation
@@ -64,7 +53,7 @@ def episodes(n: int, seeds: list[int], offset: int = 1000):
 
 def run_one(make_env, spec: str, seed: int, inst) -> dict:
     env = make_env()
-    pol = build(spec, seed)
+    pol = make_policy(spec, seed=seed)
     original = env.reset
     env.reset = lambda seed=None, options=None: original(seed=seed, options={"instance": inst})
     rec = run_episode(env, pol, seed=seed)

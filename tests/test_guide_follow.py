@@ -86,8 +86,11 @@ def test_jitter_moves_only_released_waiting_agents_to_free_cells():
 
 @pytest.mark.parametrize("rule", ["none", "vertex", "local", "yield"])
 def test_the_follower_walks_the_guide_paths_on_the_ring(rule):
-    """On the ring the guide paths do not meet, so every rule follows them: SOC 6 + 10."""
+    """On the ring the guide paths do not meet, so every rule follows them: SOC 6 + 10; with
+    the model for agents off their paths too (both stay on theirs)."""
     assert _run(GuideFollowerPolicy(rule=rule, seed=0), _ring_swap())[1] == 16
+    assert _run(make_policy(f"learned:shield=none:guide=true:rule={rule}", seed=0),
+                _ring_swap())[1] == 16
 
 
 @pytest.mark.skipif(not POGEMA_TEXT.exists(), reason="needs ../shared/pogema-warehouse")
@@ -130,7 +133,13 @@ def test_follower_specs():
     pol = make_policy("pibt:guide=true:shield=none:rule=local:jitter=0.2:guide_release=0")
     assert pol.rule == "local" and pol.jitter == 0.2 and pol.release_after == 0
     assert not isinstance(make_policy("pibt:guide=true"), GuideFollowerPolicy)
-    for bad in ("pibt:guide=true:shield=none:rule=maybe", "pibt:guide=true:shield=lacam",
+    pol = make_policy("learned:shield=none:guide=true:jitter=0.2")
+    assert isinstance(pol, GuideFollowerPolicy) and pol.rule == "yield" and pol.jitter == 0.2
+    assert type(pol.off_path).__name__ == "LearnedPolicy"
+    assert type(make_policy("learned:shield=none:guide=false")).__name__ == "LearnedPolicy"
+    for bad in ("pibt:guide=true:shield=none:rule=maybe", "learned:shield=none:rule=yield",
+                "learned:shield=none:guide=true:guide_weight=2", "learned:jitter=0.2",
+                "learned:shield=lacam:guide=true", "pibt:guide=true:shield=lacam",
                 "pibt:guide=true:rule=yield", "pibt:shield=none",
                 "pibt:guide=true:shield=none:jitter=2"):
         with pytest.raises(MapfEnvError):

@@ -20,7 +20,7 @@ __all__ = ["LEARNED_OPTIONS", "make_learned"]
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
                    "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
                    "revisit", "guide", "guide_weight", "guide_margin",
-                   "guide_release")
+                   "guide_release", "rule", "jitter")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None,
@@ -35,7 +35,11 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
     default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding),
     ``guide``, ``guide_weight``, ``guide_margin`` and ``guide_release`` (the shield's guide paths,
-    :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry, else off).
+    :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry, else off). With
+    ``shield=none``, ``guide=true`` gives the unshielded guide-path follower
+    (:mod:`mapf_env.policies.guide_follow`; options ``rule`` (default ``yield``), ``jitter``,
+    ``guide_margin``, ``guide_release`` (default 16)) with the model moving the agents that have
+    no guide move.
     """
     unknown = sorted(set(options) - set(LEARNED_OPTIONS))
     if unknown:
@@ -47,10 +51,16 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     lacam_only = sorted({"scatter", "polish", "time_limit", "revisit"} & set(options))
     if lacam_only and shield != "lacam":
         raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
+    unshielded = shield in ("none", "false")
     guide_only = sorted({"guide", "guide_weight", "guide_margin", "guide_release"}
                         & set(options))
-    if guide_only and shield != "pibt":
-        raise MapfEnvError(f"expected options {guide_only} only with learned:shield=pibt")
+    if guide_only and not (shield == "pibt" or (unshielded and "guide_weight" not in options)):
+        raise MapfEnvError(f"expected options {guide_only} only with learned:shield=pibt "
+                           f"(or guide, guide_margin, guide_release with shield=none)")
+    follow_only = sorted({"rule", "jitter"} & set(options))
+    if follow_only and not (unshielded and options.get("guide") is True):
+        raise MapfEnvError(f"expected options {follow_only} only with "
+                           f"learned:shield=none:guide=true")
     path = Path(options.get("model") or bundled_model_path())
     card: dict[str, Any] = {}
     if card_path(path).is_file():
@@ -58,12 +68,24 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     if shield == "lacam":
         return make_learned_lacam(MLPScorer.load(path), options, card, seed=seed,
                                   time_limit=time_limit)
-    unshielded = shield in ("none", "false")
     name = "learned:shield=none" if unshielded else "learned"
     policy = load_learned(path, temperature=float(options.get("temperature", 1.0)),
                           deterministic=bool(options.get("deterministic", False)), seed=seed,
                           name=name)
+    if unshielded and options.get("guide", False) is True:
+        # guide paths followed without a shield; the model moves the agents off their paths
+        # (mapf_env.policies.guide_follow; docs/rl.md "Unshielded guide-path followers")
+        from mapf_env.policies.guide_follow import GuideFollowerPolicy
+
+        return GuideFollowerPolicy(
+            rule=str(options.get("rule", "yield")), jitter=float(options.get("jitter", 0.0)),
+            margin=int(options.get("guide_margin", 10)),
+            release_after=int(options.get("guide_release", 16)), seed=seed,
+            name="learned:shield=none:guide=true", off_path=policy)
     if unshielded:
+        if options.get("guide", False) is not False:
+            raise MapfEnvError(f"expected learned:guide=true or false, found "
+                               f"{options['guide']!r}")
         return policy
     shipped = card.get("shield", {})
     weight = options.get("heuristic_weight", shipped.get("heuristic_weight", 0.0))
