@@ -136,6 +136,7 @@ def test_follower_specs():
     pol = make_policy("learned:shield=none:guide=true:jitter=0.2")
     assert isinstance(pol, GuideFollowerPolicy) and pol.rule == "yield" and pol.jitter == 0.2
     assert type(pol.off_path).__name__ == "LearnedPolicy"
+    assert pol.name == "learned:shield=none:guide=true:jitter=0.2"
     assert type(make_policy("learned:shield=none:guide=false")).__name__ == "LearnedPolicy"
     for bad in ("pibt:guide=true:shield=none:rule=maybe", "learned:shield=none:rule=yield",
                 "learned:shield=none:guide=true:guide_weight=2", "learned:jitter=0.2",

@@ -81,7 +81,9 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
             rule=str(options.get("rule", "yield")), jitter=float(options.get("jitter", 0.0)),
             margin=int(options.get("guide_margin", 10)),
             release_after=int(options.get("guide_release", 16)), seed=seed,
-            name="learned:shield=none:guide=true", off_path=policy)
+            name="learned:shield=none:guide=true" + "".join(
+                f":{k}={options[k]}" for k in ("rule", "jitter", "guide_release", "guide_margin")
+                if k in options), off_path=policy)
     if unshielded:
         if options.get("guide", False) is not False:
             raise MapfEnvError(f"expected learned:guide=true or false, found "
