@@ -36,12 +36,13 @@ from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_ins
 from mapf_env.policies import make_policy  # noqa: E402
 
 
-def episodes(n: int, seeds: list[int], offset: int = 1000):
+def episodes(n: int, seeds: list[int], offset: int = 1000, layout: str = "experiment"):
     """``(label, seed, make_env, instance)``: POGEMA 1.4.0's one-shot draw ``offset + k`` on the
     experiment marking for each ``k`` in ``seeds`` (offset 1000: validation; 0: the evaluation
     draws of ``learned_vs_planners.py pogema --pogema-layout experiment``)."""
-    pmap = parse_pogema_map(experiment_layout((POGEMA / "wfi_warehouse.pogema.txt")
-                                              .read_text()), name="wfi_warehouse")
+    text = (POGEMA / "wfi_warehouse.pogema.txt").read_text()
+    pmap = parse_pogema_map(experiment_layout(text) if layout == "experiment" else text,
+                            name="wfi_warehouse")
     grid = pmap.grid
     for k in seeds:
         starts, seqs = pogema_instance(pmap, n, offset + k, lifelong=False)
@@ -72,12 +73,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--evaluation", action="store_true",
                    help="the evaluation draws 0-127 instead of validation 1000+k (run once, "
                         "after the configuration is fixed)")
+    p.add_argument("--layout", choices=("experiment", "raw"), default="experiment",
+                   help="the map's marking: POGEMA-benchmark's experiment marking (default) or "
+                        "the raw-data copy's, which the shared instance file follows (validation "
+                        "draws for learned_vs_planners.py pogema without --pogema-layout)")
     args = p.parse_args(argv)
+    if args.evaluation and args.layout == "raw":
+        p.error("the raw marking's evaluation instances are the shared file: run "
+                "learned_vs_planners.py pogema")
     specs = args.policies.split(",")
     rows: dict[tuple[str, int], list[dict]] = defaultdict(list)
     for n in args.agents:
         for label, seed, make_env, inst in episodes(n, args.seeds,
-                                                    0 if args.evaluation else 1000):
+                                                    0 if args.evaluation else 1000,
+                                                    args.layout):
             for spec in specs:
                 t0 = time.perf_counter()
                 r = run_one(make_env, spec, seed, inst)
@@ -85,7 +94,7 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{spec:50s} N={n:4d} {label:12s} success={int(r['success'])} "
                       f"isr={r['isr']:.3f} wall={time.perf_counter() - t0:.1f}s", flush=True)
     which = "EVALUATION draws k" if args.evaluation else "validation draws 1000+k"
-    print(f"\nPOGEMA one-shot, experiment marking, {which}, seeds {args.seeds[0]}-{args.seeds[-1]}, "
+    print(f"\nPOGEMA one-shot, {args.layout} marking, {which}, seeds {args.seeds[0]}-{args.seeds[-1]}, "
           "unshielded\n")
     print("| policy | N | episodes | CSR | ISR | soc/lb (solved) |")
     print("|---|---:|---:|---:|---:|---:|")
