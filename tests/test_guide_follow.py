@@ -142,6 +142,7 @@ def test_follower_specs():
                 "learned:shield=none:guide=true:guide_weight=2", "learned:jitter=0.2",
                 "learned:shield=lacam:guide=true", "pibt:guide=true:shield=lacam",
                 "pibt:guide=true:rule=yield", "pibt:shield=none",
-                "pibt:guide=true:shield=none:jitter=2"):
+                "pibt:guide=true:shield=none:jitter=2", "pibt:guide=true:shield=none:swap=false",
+                "learned:shield=none:swap=false", "learned:shield=none:guide=true:heuristic_weight=3"):
         with pytest.raises(MapfEnvError):
             make_policy(bad)

@@ -108,6 +108,10 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             if shield == "none":
                 from mapf_env.policies.guide_follow import GuideFollowerPolicy
 
+                if "swap" in merged:  # no PIBT step runs, so there is nothing to swap
+                    raise MapfEnvError("expected no 'swap' with pibt:guide=true:shield=none "
+                                       "(the follower runs no PIBT step)")
+
                 return GuideFollowerPolicy(
                     rule=str(merged.get("rule", "yield")), seed=seed, name=str(spec),
                     jitter=float(merged.get("jitter", 0.0)),

@@ -57,6 +57,11 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     if guide_only and not (shield == "pibt" or (unshielded and "guide_weight" not in options)):
         raise MapfEnvError(f"expected options {guide_only} only with learned:shield=pibt "
                            f"(or guide, guide_margin, guide_release with shield=none)")
+    shield_only = sorted({"swap", "heuristic_weight", "fallback_after", "team_fallback_after"}
+                         & set(options))
+    if shield_only and unshielded:  # no PIBT step runs: these would be silently ignored
+        raise MapfEnvError(f"expected options {shield_only} only with a shield "
+                           f"(learned:shield=pibt or lacam)")
     follow_only = sorted({"rule", "jitter"} & set(options))
     if follow_only and not (unshielded and options.get("guide") is True):
         raise MapfEnvError(f"expected options {follow_only} only with "
