@@ -207,3 +207,17 @@ def test_thesis_as_a_sweep_records_what_evaluate_recorded(data_dir, tmp_path):
            [{k: v for k, v in r.to_dict().items() if k not in timing} for r in theirs]
     assert {p.name for p in (tmp_path / "t").iterdir()} >= {
         "thesis.csv", "thesis.json", "table.txt", "table.md", "sweep.csv"}
+
+
+def test_prepare_cell_warms_pibt_based_policies_too(monkeypatch):
+    """A PIBT-based policy compiles on its first step, so a sweep's first cell of it warms it up
+    untimed, as `mapf-env run` does."""
+    from mapf_env.evaluation import sweep_cells, warmup
+
+    seen = []
+    monkeypatch.setattr(warmup, "warm_up", lambda policies, *a, **kw: seen.append(kw) or True)
+    monkeypatch.setattr(sweep_cells, "_WARM", set())
+    config = SweepConfig(maps=("empty-8-8",), scenarios=(None,), agents=(2,),
+                         policies=("pibt",), seeds=(0,), max_cycles=8, warmup=True)
+    sweep_cells.prepare_cell(config, cells(config)[0])
+    assert seen == [{"one_step_policies": True}]

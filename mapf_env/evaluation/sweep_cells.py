@@ -227,7 +227,8 @@ def warm_env() -> None:
 
 def prepare_cell(config: SweepConfig, cell: Cell) -> None:
     """The untimed part of a cell: with ``config.warmup``, the first cell of a (map, policy) in
-    this process warms the policy's planner up (numba compiles or loads its cache); always, the
+    this process warms the policy up (its planner's or PIBT-based policy's numba kernels
+    compile or load their cache); always, the
     env's kernels are loaded on a tiny map. Workers call it before a cell's clock starts."""
     warm_env()
     if config.warmup and cell.chain[0::2] not in _WARM:
@@ -235,7 +236,8 @@ def prepare_cell(config: SweepConfig, cell: Cell) -> None:
 
         # a no-op for policies without a planner; a broken spec fails in the cell itself
         with contextlib.suppress(Exception):
-            warm_up([_make_policy(config, cell)], cell.map, cell.scenario)
+            warm_up([_make_policy(config, cell)], cell.map, cell.scenario,
+                    one_step_policies=True)
         _WARM.add(cell.chain[0::2])
 
 

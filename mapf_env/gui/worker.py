@@ -132,8 +132,10 @@ class EpisodeWorker(QObject):
         self._log = log
         try:
             with cancel_scope(self._abort):  # abort() also ends a running planner call
-                # numba compiles on a built-in planner's first call: once per class, untimed
-                warm_up([self.policy], num_agents=4, step_agents=None, max_cycles=32, once=True)
+                # numba compiles on a built-in planner's or a PIBT-based policy's first call:
+                # once per class, untimed
+                warm_up([self.policy], num_agents=4, step_agents=None, max_cycles=32, once=True,
+                        one_step_policies=True)
                 record = run_episode(self.env, self.policy, seed=None, on_reset=log.on_reset,
                                      on_step=log.on_step)
         except _Aborted:
