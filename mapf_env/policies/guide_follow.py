@@ -41,8 +41,6 @@ from typing import Any
 import numpy as np
 
 from mapf_env.errors import MapfEnvError
-from mapf_env.planners.pibt import update_priorities
-from mapf_env.policies.base import instance_agents
 from mapf_env.policies.guide import GuidePIBTPolicy
 
 __all__ = ["FOLLOW_RULES", "GuideFollowerPolicy", "jitter_moves", "local_rule", "yield_rule"]
@@ -85,16 +83,10 @@ class GuideFollowerPolicy(GuidePIBTPolicy):
             self.off_path.reset(env, seed)
 
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
-        instance = env.unwrapped.instance()
-        if self._grid is None or instance.grid is not self._grid:
-            self._setup(env, instance)
-        agents = instance_agents(env, instance)
-        rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
+        instance, agents, rows = self._live(env)
         cells = np.asarray(instance.starts, dtype=np.int64)
         prefs, _, _ = self._rank(rows, cells, instance.goals)
-        priorities = self._priorities[rows]
-        update_priorities(priorities, cells == instance.goals)
-        self._priorities[rows] = priorities
+        priorities = self._step_priorities(rows, cells == instance.goals)
         neighbors = self._grid.neighbors
         assert self.guide is not None
         act = prefs.argmax(axis=1).astype(np.int64)

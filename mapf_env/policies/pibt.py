@@ -141,18 +141,29 @@ class PIBTPolicy:
             prefs[waiting] -= manhattan   # walls stay -inf
         return prefs, self._dist, dist_rows
 
-    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
-        """One action per agent in ``observations`` (agents no longer on the map wait)."""
+    def _live(self, env: Any) -> tuple[Any, list[str], np.ndarray]:
+        """The env's current instance, its agents and their rows in this policy's tables (set
+        up again when the map changed)."""
         instance = env.unwrapped.instance()
         if self._grid is None or instance.grid is not self._grid:
             self._setup(env, instance)
         agents = instance_agents(env, instance)
         rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
+        return instance, agents, rows
+
+    def _step_priorities(self, rows: np.ndarray, on_goal: np.ndarray) -> np.ndarray:
+        """PIBT's priority update for this step (kept per agent over the episode)."""
+        priorities = self._priorities[rows]
+        update_priorities(priorities, on_goal)
+        self._priorities[rows] = priorities
+        return priorities
+
+    def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
+        """One action per agent in ``observations`` (agents no longer on the map wait)."""
+        instance, agents, rows = self._live(env)
         cells = instance.starts
         prefs, goal_dist, dist_rows = self._rank(rows, cells, instance.goals)
-        priorities = self._priorities[rows]
-        update_priorities(priorities, cells == instance.goals)
-        self._priorities[rows] = priorities
+        priorities = self._step_priorities(rows, cells == instance.goals)
         neighbors = instance.grid.neighbors
         if self._scratch is None or not self._scratch.fits(neighbors.shape[0], len(agents)):
             self._scratch = PIBTScratch(neighbors.shape[0], len(agents))
