@@ -39,6 +39,9 @@ from mapf_env.policies.base import instance_agents
 
 MODEL_FORMAT = 1
 BUNDLED_MODEL = "learned-dense"
+#: Policy-side guide channels of the guide-imitation experiment
+#: (:mod:`mapf_env.policies.guide_imitation`); a model may end with them.
+GUIDE_CHANNELS: tuple[str, ...] = ("guide_self", "guide_next", "priority_above")
 
 
 def bundled_model_path() -> Path:
@@ -147,9 +150,10 @@ class MLPScorer:
         if meta.get("format") != MODEL_FORMAT:
             raise MapfEnvError(f"{path}: expected model format {MODEL_FORMAT}, found "
                                f"{meta.get('format')!r}")
-        unknown = [c for c in meta["channels"] if c not in DENSE_CHANNELS]
+        unknown = [c for c in meta["channels"] if c not in DENSE_CHANNELS + GUIDE_CHANNELS]
         if unknown:
-            raise MapfEnvError(f"{path}: expected channels from {list(DENSE_CHANNELS)}, found "
+            raise MapfEnvError(f"{path}: expected channels from "
+                               f"{list(DENSE_CHANNELS + GUIDE_CHANNELS)}, found "
                                f"{unknown}")
         return cls(layers, int(meta["radius"]), tuple(meta["channels"]))
 

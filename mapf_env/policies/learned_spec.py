@@ -9,7 +9,13 @@ from pathlib import Path
 from typing import Any
 
 from mapf_env.errors import MapfEnvError
-from mapf_env.policies.learned import MLPScorer, bundled_model_path, card_path, load_learned
+from mapf_env.policies.learned import (
+    GUIDE_CHANNELS,
+    MLPScorer,
+    bundled_model_path,
+    card_path,
+    load_learned,
+)
 from mapf_env.policies.learned_lacam import make_learned_lacam
 from mapf_env.policies.shield import ShieldedPolicy
 
@@ -62,11 +68,14 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     if shield_only and unshielded:  # no PIBT step runs: these would be silently ignored
         raise MapfEnvError(f"expected options {shield_only} only with a shield "
                            f"(learned:shield=pibt or lacam)")
+    path = Path(options.get("model") or bundled_model_path())
+    if options.get("model") and MLPScorer.load(path).channels[-len(GUIDE_CHANNELS):] == \
+            GUIDE_CHANNELS:
+        return _guide_imitation(path, options, unshielded, seed)
     follow_only = sorted({"rule", "jitter"} & set(options))
     if follow_only and not (unshielded and options.get("guide") is True):
         raise MapfEnvError(f"expected options {follow_only} only with "
                            f"learned:shield=none:guide=true")
-    path = Path(options.get("model") or bundled_model_path())
     card: dict[str, Any] = {}
     if card_path(path).is_file():
         card = json.loads(card_path(path).read_text())
@@ -110,3 +119,28 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
                           guide=guide, guide_weight=guide_weight, guide_margin=margin,
                           guide_release=release,
                           name=name if swap else "learned:swap=false")
+
+
+def _guide_imitation(path: Path, options: dict[str, Any], unshielded: bool,
+                     seed: int | None) -> Any:
+    """``learned:shield=none:model=PATH`` for a guide-imitation model (its channels end with
+    :data:`~mapf_env.policies.learned.GUIDE_CHANNELS`): the unshielded student of
+    :mod:`mapf_env.policies.guide_imitation`; options ``rule`` (``none``, default, or
+    ``yield``), ``deterministic`` (default true), ``temperature``, ``guide_release`` (16),
+    ``guide_margin`` (10)."""
+    from mapf_env.policies.guide_imitation import GuideImitationPolicy
+
+    allowed = {"shield", "model", "rule", "deterministic", "temperature", "guide_release",
+               "guide_margin"}
+    extra = sorted(set(options) - allowed)
+    if not unshielded or extra:
+        raise MapfEnvError(f"expected a guide-imitation model only as learned:shield=none:"
+                           f"model=PATH with options {sorted(allowed)}, found shield "
+                           f"{options.get('shield', 'pibt')!r} and {extra}")
+    rule = str(options.get("rule", "none"))
+    return GuideImitationPolicy(
+        MLPScorer.load(path), rule=rule, deterministic=bool(options.get("deterministic", True)),
+        temperature=float(options.get("temperature", 1.0)),
+        release_after=int(options.get("guide_release", 16)),
+        margin=int(options.get("guide_margin", 10)), seed=seed,
+        name=f"learned:shield=none:imitate=guide:rule={rule}")
