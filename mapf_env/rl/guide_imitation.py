@@ -73,11 +73,12 @@ def _env_for(inst: Any) -> Any:
 
 def record(num_agents: int, episodes: int, *, seed: int, radius: int = 4,
            sample_rate: float = 0.5, keep_idle: float = 0.1, learner: Any = None,
-           instances: list[Any] | None = None) -> DenseDataset:
+           rule: str = "none", instances: list[Any] | None = None) -> DenseDataset:
     """Samples of ``episodes`` episodes at ``num_agents`` (draw seeds ``seed + k``;
     ``instances`` overrides the draws, for tests on small maps). Without ``learner`` the
     teacher drives; with a learner model (DAgger) the unshielded student drives and the
-    teacher labels the states it reaches (:class:`GuideImitationPolicy` ``label=True``)."""
+    teacher labels the states it reaches (:class:`GuideImitationPolicy` ``label=True``; the
+    student's ``rule``)."""
     from mapf_env.policies.base import reset_policy
 
     if instances is None and seed < MIN_TRAIN_SEED:
@@ -94,7 +95,8 @@ def record(num_agents: int, episodes: int, *, seed: int, radius: int = 4,
         inst = instances[k] if instances is not None else pogema_draw(num_agents, seed + k)
         env = _env_for(inst)
         obs, _ = env.reset(seed=seed + k)
-        driver = GuideImitationPolicy(learner, label=True, radius=radius, seed=seed + k)
+        driver = GuideImitationPolicy(learner, label=True, radius=radius, seed=seed + k,
+                                      rule=rule)
         reset_policy(driver, env, seed=seed + k)
         base = env.unwrapped
         neighbors = inst.grid.neighbors
@@ -159,7 +161,12 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--hidden", default="256,128")
     p.add_argument("--dagger-rounds", type=int, default=0,
                    help="rounds of: the unshielded student drives, the teacher labels, refit")
+    p.add_argument("--rule", default="none", choices=("none", "yield"),
+                   help="the student's rule while it drives DAgger and in validation")
     p.add_argument("--dagger-episodes", type=int, default=20, help="per agent count and round")
+    p.add_argument("--validate-agents", default="",
+                   help="after each round, the unshielded CSR on the validation draws 1000-1031 "
+                        "(raw marking) at these counts; each round's model saved as OUT-rK.npz")
     p.add_argument("--record-only", action="store_true")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
@@ -186,11 +193,23 @@ def main(argv: list[str] | None = None) -> int:
     hist = fit(net, data, epochs=args.epochs, seed=args.seed, time_budget_s=args.fit_budget,
                log=log)
     scorer = net.export(radius, channels)
+    checks = [int(c) for c in args.validate_agents.split(",") if c]
+
+    def check(tag: str, model: Any) -> dict[int, dict[str, float]]:
+        if not checks:
+            return {}
+        res = validate(model, checks, list(range(1000, 1032)), rule=args.rule)
+        model.save(Path(args.out).with_name(f"{Path(args.out).stem}-{tag}.npz"))
+        log(f"validation {tag}: " + ", ".join(f"N={n} CSR {v['csr']:.2f} ISR {v['isr']:.3f}"
+                                              for n, v in res.items()))
+        return res
+
+    validation = {"r0": check("r0", scorer)}
     dagger = []
     for r in range(int(args.dagger_rounds)):
         parts = [data]
         for c, n in enumerate(counts):
-            part = record(n, args.dagger_episodes, learner=scorer,
+            part = record(n, args.dagger_episodes, learner=scorer, rule=args.rule,
                           seed=args.seed + 100_000 * (r + 1) + 1000 * c)
             log(f"dagger {r} N={n}: {len(part)} samples {part.meta}")
             parts.append(part)
@@ -200,11 +219,12 @@ def main(argv: list[str] | None = None) -> int:
         scorer = net.export(radius, channels)
         dagger.append({"round": r, "samples": len(data), "new": [p.meta for p in parts[1:]],
                        "fit": h})
+        validation[f"r{r + 1}"] = check(f"r{r + 1}", scorer)
     card = {"name": "guide-imitation (experiment)", "command": "python -m mapf_env.rl."
             "guide_imitation " + " ".join(argv if argv is not None else
                                          __import__("sys").argv[1:]),
             "seed": args.seed, "commit": _commit(), "samples": len(data), "data": data.meta,
-            "fit": hist, "dagger": dagger, "teacher": "pibt:guide=true:guide_release=16"}
+            "fit": hist, "dagger": dagger, "validation": validation, "teacher": "pibt:guide=true:guide_release=16"}
     scorer.save(args.out, card)
     log(f"wrote {args.out} ({scorer.num_parameters} parameters)")
     return 0
