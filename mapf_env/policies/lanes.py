@@ -144,15 +144,9 @@ class LanePIBTPolicy(PIBTPolicy):
         self._lane_rows: _LaneRows | None = None
 
     def _setup(self, env: Any, instance: Any) -> None:
-        base = env.unwrapped
-        self._agents = list(base.possible_agents)
-        self._index = {a: i for i, a in enumerate(self._agents)}
-        self._grid = instance.grid
-        n = len(self._agents)
+        n = self._setup_agents(env, instance)
         self._cost = lane_costs(instance.grid, self.penalty)
         self._lane_rows = _LaneRows(instance.grid, self._cost, n)
-        self._priorities = np.zeros(n, dtype=np.float64)
-        self._fresh = np.ones(n, dtype=bool)
 
     def _rank(self, rows: np.ndarray, cells: np.ndarray,
               goals: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:

@@ -95,15 +95,20 @@ class PIBTPolicy:
         self._index = {}
         self._grid = None
 
-    def _setup(self, env: Any, instance: Any) -> None:
-        base = env.unwrapped
-        self._agents = list(base.possible_agents)
+    def _setup_agents(self, env: Any, instance: Any) -> int:
+        """Per-agent state for a new map (agents, their rows, priorities); returns their count.
+        Shared by subclasses with another cost-to-go store (``LanePIBTPolicy``)."""
+        self._agents = list(env.unwrapped.possible_agents)
         self._index = {a: i for i, a in enumerate(self._agents)}
         self._grid = instance.grid
         n = len(self._agents)
-        self._dist = GoalRows(instance.grid.neighbors, n)
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
+        return n
+
+    def _setup(self, env: Any, instance: Any) -> None:
+        n = self._setup_agents(env, instance)
+        self._dist = GoalRows(instance.grid.neighbors, n)
         budget = self.fill_budget
         self._max_fills = (max(1, AUTO_FILL_CELLS // instance.grid.num_cells)
                            if isinstance(budget, str) else budget)
