@@ -30,9 +30,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 from learned_guide import POGEMA, _ints  # noqa: E402
 
 import mapf_env  # noqa: E402
-from mapf_env.core.instance import Instance  # noqa: E402
 from mapf_env.evaluation import run_episode  # noqa: E402
-from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance  # noqa: E402
+from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_one_shot  # noqa: E402
 from mapf_env.policies import make_policy  # noqa: E402
 
 
@@ -45,9 +44,7 @@ def episodes(n: int, seeds: list[int], offset: int = 1000, layout: str = "experi
                             name="wfi_warehouse")
     grid = pmap.grid
     for k in seeds:
-        starts, seqs = pogema_instance(pmap, n, offset + k, lifelong=False)
-        inst = Instance(grid, grid.cell_ids(np.array(starts)),
-                        grid.cell_ids(np.array([q[0] for q in seqs])), name=f"pogema-{offset + k}")
+        inst = pogema_one_shot(pmap, n, offset + k)
         yield inst.name, k, (lambda: mapf_env.parallel_env(grid, None, num_agents=n,
                                                            max_cycles=128)), inst
 

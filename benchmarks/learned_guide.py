@@ -26,10 +26,9 @@ from pathlib import Path
 import numpy as np
 
 import mapf_env
-from mapf_env.core.instance import Instance
 from mapf_env.evaluation import run_episode
 from mapf_env.maps import resolve_map, scenarios
-from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance
+from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_one_shot
 from mapf_env.policies import make_policy
 
 POGEMA = Path(__file__).resolve().parents[1] / ".." / "shared" / "pogema-warehouse"
@@ -57,9 +56,7 @@ def episodes(suite: str, n: int, seeds: list[int]):
                                               .read_text()), name="wfi_warehouse")
     grid = pmap.grid
     for k in seeds:
-        starts, seqs = pogema_instance(pmap, n, 1000 + k, lifelong=False)
-        inst = Instance(grid, grid.cell_ids(np.array(starts)),
-                        grid.cell_ids(np.array([q[0] for q in seqs])), name=f"pogema-{1000 + k}")
+        inst = pogema_one_shot(pmap, n, 1000 + k)
         yield inst.name, k, (lambda: mapf_env.parallel_env(grid, None, num_agents=n,
                                                            max_cycles=128)), inst
 

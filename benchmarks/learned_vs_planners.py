@@ -52,7 +52,7 @@ from mapf_env.errors import ScenarioError
 from mapf_env.evaluation import run_episode
 from mapf_env.evaluation.runner import selection_kwargs
 from mapf_env.maps import load_map
-from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance
+from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_one_shot
 from mapf_env.policies import make_policy
 
 DETERMINISTIC = ("cbs", "pbs", "pp")
@@ -139,10 +139,7 @@ def _pogema_experiment_cells(args):
     grid = pmap.grid
     for n in args.agents:
         for s in args.pogema_seeds:
-            starts, seqs = pogema_instance(pmap, n, s, lifelong=False)
-            inst = Instance(grid, grid.cell_ids(np.array(starts)),
-                            grid.cell_ids(np.array([q[0] for q in seqs])),
-                            name=f"pogema-exp-{n}-{s}")
+            inst = pogema_one_shot(pmap, n, s, name=f"pogema-exp-{n}-{s}")
             yield n, inst.name, (lambda n=n: mapf_env.parallel_env(
                 grid, None, num_agents=n, max_cycles=128)), inst
 

@@ -17,7 +17,12 @@ import mapf_env
 from mapf_env.core.grid import GridMap
 from mapf_env.errors import MapFormatError
 from mapf_env.evaluation import run_episode
-from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance
+from mapf_env.maps.pogema import (
+    experiment_layout,
+    parse_pogema_map,
+    pogema_instance,
+    pogema_one_shot,
+)
 from mapf_env.policies import make_policy
 
 SHARED = Path(os.environ.get("MAPF_ENV_POGEMA", Path(__file__).resolve().parents[1] / ".." /
@@ -45,6 +50,15 @@ def test_too_many_agents_refused():
     pm = parse_pogema_map("@$$\n")
     with pytest.raises(MapFormatError, match="1..1 agents"):
         pogema_instance(pm, 2, seed=0)
+
+
+def test_one_shot_instance_is_the_draws_first_goals():
+    pm = parse_pogema_map("@@@.\n.$$$\n....\n")
+    starts, seqs = pogema_instance(pm, 3, seed=7, lifelong=False)
+    inst = pogema_one_shot(pm, 3, seed=7)
+    assert [pm.grid.coord(int(c)) for c in inst.starts] == starts
+    assert [pm.grid.coord(int(c)) for c in inst.goals] == [q[0] for q in seqs]
+    assert inst.name == "pogema-7" and pogema_one_shot(pm, 3, 7, name="x").name == "x"
 
 
 def test_sequence_covers_the_episode_and_quirk():

@@ -52,9 +52,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from mapf_env.core.grid import GridMap
+from mapf_env.core.instance import Instance
 from mapf_env.errors import MapFormatError
 
-__all__ = ["PogemaMap", "experiment_layout", "parse_pogema_map", "pogema_instance"]
+__all__ = ["PogemaMap", "experiment_layout", "parse_pogema_map", "pogema_instance",
+           "pogema_one_shot"]
 
 _START = frozenset(".@")
 _GOAL = frozenset(".$")
@@ -155,3 +157,14 @@ def pogema_instance(pmap: PogemaMap, num_agents: int, seed: int, *, max_episode_
             cur = new
         sequences.append(seq)
     return starts, sequences
+
+
+def pogema_one_shot(pmap: PogemaMap, num_agents: int, seed: int, *, name: str | None = None
+                    ) -> Instance:
+    """POGEMA 1.4.0's one-shot draw for ``seed`` as an :class:`Instance` (each agent's one goal
+    of :func:`pogema_instance` with ``lifelong=False``); named ``pogema-{seed}`` unless given."""
+    starts, seqs = pogema_instance(pmap, num_agents, seed, lifelong=False)
+    grid = pmap.grid
+    return Instance(grid, grid.cell_ids(np.array(starts)),
+                    grid.cell_ids(np.array([q[0] for q in seqs])),
+                    name=f"pogema-{seed}" if name is None else name)

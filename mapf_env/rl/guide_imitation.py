@@ -48,16 +48,12 @@ def pogema_dir() -> Path:
 def pogema_draw(num_agents: int, seed: int, layout: str = "raw") -> Any:
     """The one-shot :class:`~mapf_env.core.instance.Instance` of POGEMA 1.4.0's draw ``seed``
     on the raw-data marking (``layout="raw"``) or the experiment marking."""
-    from mapf_env.core.instance import Instance
-    from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_instance
+    from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_one_shot
 
     text = (pogema_dir() / "wfi_warehouse.pogema.txt").read_text()
     pmap = parse_pogema_map(experiment_layout(text) if layout == "experiment" else text,
                             name="wfi_warehouse")
-    grid = pmap.grid
-    starts, seqs = pogema_instance(pmap, num_agents, seed, lifelong=False)
-    return Instance(grid, grid.cell_ids(np.array(starts)),
-                    grid.cell_ids(np.array([q[0] for q in seqs])), name=f"pogema-{seed}")
+    return pogema_one_shot(pmap, num_agents, seed)
 
 
 def _env_for(inst: Any) -> Any:
