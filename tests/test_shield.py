@@ -60,9 +60,10 @@ def _random_instance(seed: int, size: int, agents: int, walls: float) -> Instanc
        walls=st.sampled_from([0.0, 0.15, 0.3]), swap=st.booleans(), ties=st.booleans(),
        weight=st.sampled_from([0.0, 1.0]), fallback=st.sampled_from([0, 2]),
        team=st.sampled_from([0, 1, 4]),
-       guide=st.sampled_from([None, float("inf"), 0.5]), release=st.sampled_from([0, 3]))
+       guide=st.sampled_from([None, float("inf"), 0.5]), release=st.sampled_from([0, 3]),
+       budget=st.sampled_from([0, 1, 3]))
 def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties, weight,
-                                           fallback, team, guide, release):
+                                           fallback, team, guide, release, budget):
     inst = _random_instance(seed, size, agents, walls)
     env = parallel_env(inst.grid, None, num_agents=inst.num_agents, max_cycles=12,
                        observations=False)
@@ -71,7 +72,7 @@ def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties
     policy = ShieldedPolicy(FixedScores(seed, ties), swap=swap, heuristic_weight=weight,
                             fallback_after=fallback, team_fallback_after=team,
                             guide=guide is not None, guide_weight=guide or 0.0,
-                            guide_release=release)
+                            guide_release=release, guide_budget=budget)
     policy.reset(env, seed=0)
     base = env.unwrapped
     neighbors = inst.grid.neighbors

@@ -80,48 +80,67 @@ def _heap_pop(heap, load, size):
 
 
 @nb.njit(cache=True, nogil=True)
-def _collisions(count, idsum, goal_time, src, dst, t):
-    """Collisions of moving ``src -> dst`` between ``t`` and ``t + 1`` against the table."""
+def _slot(base, t, horizon):
+    """Column of relative time ``t`` in a table whose column ``base`` holds time 0 (a ring:
+    the rolling planner's table, :mod:`mapf_env.planners.rolling_scatter`; ``base`` = 0 here)."""
+    s = base + t
+    return s - horizon if s >= horizon else s
+
+
+@nb.njit(cache=True, nogil=True)
+def _collisions(count, idsum, goal_time, src, dst, t, base, clock):
+    """Collisions of moving ``src -> dst`` between ``t`` and ``t + 1`` against the table
+    (``t`` relative to the search's start at absolute time ``clock``, held in column ``base``;
+    ``goal_time`` holds absolute arrival times)."""
     horizon = count.shape[1]
     c = 0
     if t + 1 < horizon:
-        c += count[dst, t + 1]
-        if (count[src, t + 1] == 1 and count[dst, t] == 1
-                and idsum[src, t + 1] == idsum[dst, t]):
+        nxt = _slot(base, t + 1, horizon)
+        now = _slot(base, t, horizon)
+        c += count[dst, nxt]
+        if (count[src, nxt] == 1 and count[dst, now] == 1
+                and idsum[src, nxt] == idsum[dst, now]):
             c += 1
-    if goal_time[dst] >= 0 and t + 1 > goal_time[dst]:
+    if goal_time[dst] >= 0 and clock + t + 1 > goal_time[dst]:
         c += 1
     return c
 
 
 @nb.njit(cache=True, nogil=True)
-def _path_collisions(count, idsum, goal_time, flat, lo, hi):
-    """Collisions of the path ``flat[lo:hi]`` against the table (the path itself not in it)."""
+def _path_collisions(count, idsum, goal_time, flat, lo, hi, base, clock):
+    """Collisions of the path ``flat[lo:hi]`` (starting at ``clock``, column ``base``) against
+    the table (the path itself not in it)."""
+    horizon = count.shape[1]
     c = 0
     for t in range(hi - lo - 1):
-        c += _collisions(count, idsum, goal_time, flat[lo + t], flat[lo + t + 1], t)
+        c += _collisions(count, idsum, goal_time, flat[lo + t], flat[lo + t + 1], t, base, clock)
     last = hi - lo - 1
     goal = flat[hi - 1]
-    for t in range(last + 1, count.shape[1]):
-        c += count[goal, t]
+    for t in range(last + 1, horizon):
+        c += count[goal, _slot(base, t, horizon)]
     return c
 
 
 @nb.njit(cache=True, nogil=True)
-def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign):
-    for t in range(hi - lo):
+def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign, first, base, clock):
+    """Add (``sign`` 1) or remove (-1) the path ``flat[lo:hi]`` from its ``first`` cell on; it
+    starts at absolute time ``clock``, held in column ``base``."""
+    horizon = count.shape[1]
+    for t in range(first, min(hi - lo, horizon)):
         v = flat[lo + t]
-        count[v, t] += sign
-        idsum[v, t] += sign * (agent + 1)
-    goal_time[flat[hi - 1]] = (hi - lo - 1) if sign > 0 else -1
+        s = _slot(base, t, horizon)
+        count[v, s] += sign
+        idsum[v, s] += sign * (agent + 1)
+    goal_time[flat[hi - 1]] = (clock + hi - lo - 1) if sign > 0 else -1
 
 
 @nb.njit(cache=True, nogil=True)
-def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time, closed_parent,
+def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, closed_parent,
             closed_g, used, heap, load, node_v, node_g, node_parent, out, deeper_first, weight,
-            node_c):
-    """Best-first search of the module docstring; writes the path into ``out`` and returns its
-    length in cells (0 when no path within the bound)."""
+            node_c, base, clock):
+    """Best-first search of the module docstring from ``start`` at absolute time ``clock``
+    (column ``base`` of the table), distances ``dist[drow]``; writes the path into ``out`` and
+    returns its length in cells (0 when no path within the bound)."""
     size = 0
     pool = 0
     node_v[0] = start
@@ -129,7 +148,7 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
     node_parent[0] = -1
     node_c[0] = 0
     pool = 1
-    first = np.int64(dist[agent, start])
+    first = np.int64(dist[drow, start])
     size = _heap_push(heap, load, size, ((first << _SHIFT_C) if weight > 0 else
                                          (first << _SHIFT_F)) | _LOW, 0)
     nused = 0
@@ -152,10 +171,10 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
             u = neighbors[v, a]
             if u < 0 or u == start or closed_g[u] >= 0:
                 continue
-            d = dist[agent, u]
+            d = np.int64(dist[drow, u])
             if d + g + 1 > bound or pool >= node_v.shape[0] or size >= heap.shape[0]:
                 continue
-            c = coll + _collisions(count, idsum, goal_time, v, u, g)
+            c = coll + _collisions(count, idsum, goal_time, v, u, g, base, clock)
             node_v[pool] = u
             node_g[pool] = g + 1
             node_parent[pool] = v
@@ -191,19 +210,19 @@ def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, fla
         i = order[k]
         lo = offsets[i]
         if lengths[i] > 0:
-            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1)
-            delta -= _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i])
+            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1, 0, 0, 0)
+            delta -= _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i], 0, 0)
         bound = dist[i, starts[i]] + margin
         n = _search(neighbors, dist, i, starts[i], goals[i], bound, count, idsum, goal_time,
                     closed_parent, closed_g, used, heap, load, node_v, node_g, node_parent, buf,
-                    deeper_first, weight, node_c)
+                    deeper_first, weight, node_c, 0, 0)
         if n > 0:
             for t in range(n):
                 flat[lo + t] = buf[t]
             lengths[i] = n
         if lengths[i] > 0:
-            delta += _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i])
-            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, 1)
+            delta += _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i], 0, 0)
+            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, 1, 0, 0, 0)
     return delta
 
 

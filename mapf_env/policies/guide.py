@@ -33,8 +33,18 @@ Rules (pinned by ``tests/test_guide.py``):
   log-probabilities plus ``-w * distance`` (the shield's ranking), the model can then still
   prefer another move when it is confident enough.
 
+* **Amortized planning** (``guide_budget = K >= 1``; default 0: off, all of the above):
+  :class:`RollingGuidePaths`. An agent whose goal changes (all agents at the first step) gets
+  its shortest path at once (a walk down its distance row), and Scatter's passes then run at
+  most ``K`` agent searches per step, each from the agent's current cell at the current step,
+  against the other agents' paths where they are then
+  (:class:`~mapf_env.planners.rolling_scatter.RollingScatter`). The number of searches, never
+  the clock, bounds a step, so the moves do not depend on the machine. The guide move and the
+  release are the same rules on these paths.
+
 Guide paths are guidance only: every joint move is still PIBT's, free of conflicts whatever the
-paths are. The planning time falls into the step that plans (the first step of an episode).
+paths are. Without a budget the planning time falls into the step that plans (the first step of
+an episode); with one it is spread over the steps of the passes.
 """
 
 from __future__ import annotations
@@ -46,10 +56,11 @@ import numpy as np
 
 from mapf_env.errors import MapfEnvError
 from mapf_env.planners.base import Deadline
+from mapf_env.planners.rolling_scatter import RollingScatter
 from mapf_env.planners.scatter import Scatter
-from mapf_env.policies.pibt import PIBTPolicy
+from mapf_env.policies.pibt import PIBTPolicy, current_instance
 
-__all__ = ["GuidePIBTPolicy", "GuidePaths", "apply_guide"]
+__all__ = ["GuidePIBTPolicy", "GuidePaths", "RollingGuidePaths", "apply_guide", "make_guide_paths"]
 
 
 class GuidePaths:
@@ -162,6 +173,91 @@ class GuidePaths:
         return np.where(match.any(axis=1), match.argmax(axis=1), -1)
 
 
+class RollingGuidePaths(GuidePaths):
+    """Guide paths refined ``budget`` searches per step (``guide_budget = K > 0``; module
+    docstring "Amortized planning"): the same guide move, release rule and interface as
+    :class:`GuidePaths`, planned by :class:`~mapf_env.planners.rolling_scatter.RollingScatter`.
+    Every :meth:`update` call is one step of the episode (the policies call it once per step).
+    """
+
+    def __init__(self, num_rows: int, num_cells: int, *, budget: int, margin: int = 10,
+                 max_passes: int = 10, seed: int | None = None, release_after: int = 0,
+                 deeper_first: bool = False) -> None:
+        super().__init__(num_rows, num_cells, margin=margin, max_passes=max_passes, seed=seed,
+                         release_after=release_after)
+        if isinstance(budget, bool) or int(budget) < 1:
+            raise MapfEnvError(f"expected a guide budget >= 1 searches per step, found "
+                               f"{budget!r}")
+        self.budget = int(budget)
+        self.deeper_first = bool(deeper_first)
+        self.clock = -1
+        self.searches = 0
+        self.rolling: RollingScatter | None = None
+
+    def update(self, neighbors: np.ndarray, dist: Any, rows: np.ndarray, cells: np.ndarray,
+               goals: np.ndarray, dist_rows: np.ndarray | None = None) -> int:
+        """One step: shortest paths for the agents among ``rows`` whose goal changed, then at
+        most ``budget`` searches of the running pass; returns how many goals changed."""
+        start = time.perf_counter()
+        self.clock += 1
+        rows = np.asarray(rows, dtype=np.int64)
+        goals = np.asarray(goals, dtype=np.int64)
+        drows = np.asarray(dist_rows if dist_rows is not None else rows, dtype=np.int64)
+        table = dist if isinstance(dist, np.ndarray) else dist.table
+        if self.rolling is None:
+            if rows.size == 0:
+                return 0
+            self.reserve(neighbors, table, drows, np.asarray(cells))
+        assert self.rolling is not None
+        self.rolling.advance(self.clock)
+        changed = np.flatnonzero(self.goals[rows] != goals)
+        if changed.size:
+            who = rows[changed]
+            self.rolling.start(who, drows[changed], np.asarray(cells)[changed],
+                               goals[changed], table)
+            self.goals[who] = goals[changed]
+            self._best[who] = np.iinfo(np.int64).max
+            self._stalled[who] = 0
+            self.released[who] = False
+            self.planned += int(changed.size)
+        self.searches += self.rolling.refine(self.budget, rows, drows, np.asarray(cells),
+                                             goals, table)
+        self.last_plan_s = time.perf_counter() - start
+        return int(changed.size)
+
+    def reserve(self, neighbors: np.ndarray, table: np.ndarray, drows: np.ndarray,
+                cells: np.ndarray) -> None:
+        """Allocate (and touch) the planner's tables for agents at ``cells`` with distance
+        rows ``table[drows]``: memory only, no path (the policies call it from ``prepare`` at
+        reset, or the first :meth:`update` does). The ring holds the longest path: shortest
+        + margin from the start cells, and another margin for agents pushed farther before
+        they are replanned."""
+        longest = int(np.asarray(table[drows, cells], dtype=np.int64).max(initial=0))
+        self.rolling = RollingScatter(neighbors, self.goals.shape[0],
+                                      longest + 2 * self.margin + 2, margin=self.margin,
+                                      rng=self.rng, max_passes=self.max_passes,
+                                      deeper_first=self.deeper_first)
+
+    def next_cells(self, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
+        if self.rolling is None:
+            return np.full(len(rows), -1, dtype=np.int64)
+        return self.rolling.next_cells(rows, cells)
+
+
+def make_guide_paths(num_rows: int, num_cells: int, *, budget: int = 0, margin: int = 10,
+                     seed: int | None = None, release_after: int = 0,
+                     deeper_first: bool = False) -> GuidePaths:
+    """:class:`GuidePaths` (``budget`` 0: every path planned in the step its goal changes) or
+    :class:`RollingGuidePaths` (``budget`` K >= 1 searches per step)."""
+    if isinstance(budget, bool) or int(budget) < 0:
+        raise MapfEnvError(f"expected guide_budget >= 0, found {budget!r}")
+    if int(budget) == 0:
+        return GuidePaths(num_rows, num_cells, margin=margin, seed=seed,
+                          release_after=release_after)
+    return RollingGuidePaths(num_rows, num_cells, budget=int(budget), margin=margin, seed=seed,
+                             release_after=release_after, deeper_first=deeper_first)
+
+
 def _read_paths(scatter: Scatter, neighbors: np.ndarray, who: np.ndarray, cells: np.ndarray,
                 num_cells: int) -> tuple[np.ndarray, np.ndarray]:
     """The ``(row * cells + cell, next cell)`` pairs of the paths ``scatter`` planned, read
@@ -207,25 +303,46 @@ class GuidePIBTPolicy(PIBTPolicy):
     of LaCAM's first PIBT rollout run one step at a time."""
 
     def __init__(self, *, swap: bool = True, seed: int | None = None, name: str | None = None,
-                 margin: int = 10, release_after: int = 0) -> None:
+                 margin: int = 10, release_after: int = 0, guide_budget: int = 0) -> None:
         super().__init__(swap=swap, seed=seed, name=name or "pibt:guide=true")
         self.margin = int(margin)
+        self.guide_budget = int(guide_budget)
+        make_guide_paths(1, 1, budget=self.guide_budget)   # checks the budget now
         self.release_after = int(release_after)
         self._guide_seed = seed
         self.guide: GuidePaths | None = None
 
     def reset(self, env: Any, seed: int | None = None) -> None:
-        super().reset(env, seed)
         self._guide_seed = self.seed if self.seed is not None else seed
         self.guide = None
+        super().reset(env, seed)   # then prepare (the guide's memory with a budget)
+
+    def _new_guide(self) -> GuidePaths:
+        return make_guide_paths(len(self._agents), self._grid.neighbors.shape[0],
+                                budget=self.guide_budget, margin=self.margin,
+                                seed=self._guide_seed, release_after=self.release_after)
+
+    def prepare(self, env: Any) -> None:
+        """:meth:`PIBTPolicy.prepare`, and with ``guide_budget`` > 0 the guide planner's
+        memory (:meth:`RollingGuidePaths.reserve`; no path is planned here)."""
+        super().prepare(env)
+        instance = current_instance(env)
+        if self.guide_budget <= 0 or instance is None or self._dist is None:
+            return
+        _, _, rows = self._live(env)
+        slots = self._dist.agent_row[rows]
+        if (slots < 0).any():   # rows left to the first steps' fill budget
+            return
+        self.guide = self._new_guide()
+        assert isinstance(self.guide, RollingGuidePaths)
+        self.guide.reserve(self._grid.neighbors, self._dist.table, slots, instance.starts)
 
     def _rank(self, rows: np.ndarray, cells: np.ndarray,
               goals: np.ndarray) -> tuple[np.ndarray, Any, np.ndarray]:
         prefs, dist, dist_rows = super()._rank(rows, cells, goals)
         neighbors = self._grid.neighbors
         if self.guide is None:
-            self.guide = GuidePaths(len(self._agents), neighbors.shape[0], margin=self.margin,
-                                    seed=self._guide_seed, release_after=self.release_after)
+            self.guide = self._new_guide()
         # an agent still waiting for its distance row (PIBTPolicy's fill budget: the zero row)
         # is planned at the first step that has its row
         ready = np.flatnonzero(dist_rows != getattr(dist, "zero_row", -1))

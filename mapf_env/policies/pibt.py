@@ -39,6 +39,7 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from gymnasium.error import ResetNeeded
 
 from mapf_env.core.distance import GoalRows
 from mapf_env.errors import MapfEnvError
@@ -52,7 +53,7 @@ from mapf_env.planners.pibt import (
 )
 from mapf_env.policies.base import instance_agents
 
-__all__ = ["AUTO_FILL_CELLS", "PIBTPolicy"]
+__all__ = ["AUTO_FILL_CELLS", "PIBTPolicy", "current_instance"]
 
 #: Cells of distance rows that ``fill_budget="auto"`` fills per step at most (2**25).
 AUTO_FILL_CELLS = 1 << 25
@@ -94,6 +95,21 @@ class PIBTPolicy:
         self._agents = []
         self._index = {}
         self._grid = None
+        self.prepare(env)
+
+    def prepare(self, env: Any) -> None:
+        """Per-episode setup that no decision depends on, run by :meth:`reset` (after the
+        env's reset): the distance rows of the agents' current goals when the first step's
+        fill budget would fill them all anyway (so the moves are the same as without it; with
+        more new goals than the budget nothing is filled here)."""
+        if current_instance(env) is None:
+            return
+        instance, _, rows = self._live(env)
+        if self._dist is None:   # subclasses with another store (lanes) set none
+            return
+        goals = np.unique(np.asarray(instance.goals))
+        if self._max_fills is None or goals.size <= self._max_fills:
+            self._dist.update(rows, instance.goals, None)
 
     def _setup_agents(self, env: Any, instance: Any) -> int:
         """Per-agent state for a new map (agents, their rows, priorities); returns their count.
@@ -117,8 +133,9 @@ class PIBTPolicy:
         """Distance rows and initial priorities for agents whose goal changed; returns the row
         each agent ranks its moves by (its goal's, or the zero row while it waits for it)."""
         assert self._dist is not None
-        use, got = self._dist.update(rows, goals, self._max_fills)
-        fresh = got[self._fresh[rows[got]]]
+        use, _ = self._dist.update(rows, goals, self._max_fills)
+        # an agent's first step with a row (filled now, at reset by prepare, or earlier)
+        fresh = np.flatnonzero(self._fresh[rows] & (use >= 0))
         if fresh.size:  # PIBT's initial tie-breaker: distance / cells
             d = self._dist.lookup(use[fresh], cells[fresh])
             # + what it gained while waiting for its row (0 when it did not wait)
@@ -180,6 +197,15 @@ class PIBTPolicy:
         row = {agent: i for i, agent in enumerate(agents)}
         return {agent: values[row[agent]] if agent in row else 0 for agent in observations}
 
+
+
+def current_instance(env: Any) -> Any:
+    """The env's current instance, None before its first reset (a policy may be reset first;
+    then its :meth:`~PIBTPolicy.prepare` has nothing to read and the first step does it all)."""
+    try:
+        return env.unwrapped.instance()
+    except ResetNeeded:
+        return None
 
 
 def _budget(fill_budget: Any) -> int | str | None:

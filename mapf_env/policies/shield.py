@@ -51,6 +51,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from mapf_env.core.distance import bfs_fill_rows
 from mapf_env.planners.pibt import (
     PIBTScratch,
     greedy_preferences,
@@ -60,7 +61,9 @@ from mapf_env.planners.pibt import (
     update_priorities,
 )
 from mapf_env.policies.base import instance_agents, needs_observations, reset_policy
-from mapf_env.policies.guide import GuidePaths, apply_guide
+from mapf_env.policies.guide import GuidePaths, RollingGuidePaths, apply_guide, make_guide_paths
+from mapf_env.policies.pibt import current_instance
+from mapf_env.types import UNREACHABLE
 
 
 @runtime_checkable
@@ -117,13 +120,16 @@ class ShieldedPolicy:
         guide_release: an agent whose distance has not reached a new minimum for this many
             steps loses its guide move until its goal changes (default 0: never;
             :class:`~mapf_env.policies.guide.GuidePaths`).
+        guide_budget: 0 (default): every guide path is planned in the step its goal changes;
+            ``K >= 1``: shortest paths at once, then at most ``K`` Scatter searches per step
+            refine them (:class:`~mapf_env.policies.guide.RollingGuidePaths`).
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
     def __init__(self, scorer: Any, *, swap: bool = True, heuristic_weight: float = 0.0,
                  fallback_after: int = 0, team_fallback_after: int = 0,
                  guide: bool = False, guide_weight: float = float("inf"),
-                 guide_margin: int = 10, guide_release: int = 0,
+                 guide_margin: int = 10, guide_release: int = 0, guide_budget: int = 0,
                  name: str | None = None) -> None:
         self.scorer = scorer
         self.swap = bool(swap)
@@ -134,6 +140,8 @@ class ShieldedPolicy:
         self.guide_weight = float(guide_weight)
         self.guide_margin = int(guide_margin)
         self.guide_release = int(guide_release)
+        self.guide_budget = int(guide_budget)
+        make_guide_paths(1, 1, budget=self.guide_budget)   # checks the budget now
         self.guide_paths: GuidePaths | None = None
         base_name = str(getattr(scorer, "name", "policy"))
         self.name = name or f"{base_name.split(':')[0]}+shield" + ("" if swap else ":swap=false")
@@ -155,6 +163,7 @@ class ShieldedPolicy:
         self._rng = np.random.default_rng(seed)
         self._seed = seed
         self._grid = None
+        self.prepare(env)
 
     def _setup(self, env: Any, grid: Any) -> None:
         agents = list(env.unwrapped.possible_agents)
@@ -163,6 +172,7 @@ class ShieldedPolicy:
         n = len(agents)
         self._goals = np.full(n, -1, dtype=np.int32)
         self._dist = np.empty((n, grid.num_cells), dtype=np.int32)
+        self._queue = np.empty(grid.num_cells, dtype=np.int32)
         self._priorities = np.zeros(n, dtype=np.float64)
         self._fresh = np.ones(n, dtype=bool)
         self._best = np.full(n, np.iinfo(np.int64).max, dtype=np.int64)
@@ -172,28 +182,58 @@ class ShieldedPolicy:
         self._strayed = np.zeros(n, dtype=bool)
         self._team_best = np.iinfo(np.int64).max
         self._team_stalled = 0
-        self.guide_paths = (GuidePaths(n, grid.num_cells, margin=self.guide_margin,
-                                       seed=self._seed, release_after=self.guide_release)
+        self.guide_paths = (make_guide_paths(n, grid.num_cells, budget=self.guide_budget,
+                                             margin=self.guide_margin, seed=self._seed,
+                                             release_after=self.guide_release)
                             if self.guide else None)
 
     def _refresh(self, rows: np.ndarray, goals: np.ndarray, cells: np.ndarray) -> None:
-        changed = np.flatnonzero(self._goals[rows] != goals).tolist()
-        if changed:  # the team's distance to go jumps: its progress is counted afresh
+        """Distance rows and progress counts for the agents whose goal changed (one BFS call
+        for all of them), and the initial priority of each agent seen for the first time."""
+        changed = np.flatnonzero(self._goals[rows] != goals)
+        if changed.size:  # the team's distance to go jumps: its progress is counted afresh
             self._team_best = np.iinfo(np.int64).max
             self._team_stalled = 0
-        for k in changed:
-            r = int(rows[k])
+            r = rows[changed].astype(np.int64)
             self._held[r] = False
             if self.fallback_after > 0:  # a new goal: progress is counted afresh
                 self._best[r] = np.iinfo(np.int64).max
                 self._stalled[r] = 0
                 self._fallen[r] = False
-            self._dist[r] = self._grid.distances(int(goals[k]))
-            self._goals[r] = goals[k]
-            if self._fresh[r]:
-                self._priorities[r] = init_priorities(
-                    np.array([self._dist[r, cells[k]]]), self._grid.num_cells)[0]
-                self._fresh[r] = False
+            bfs_fill_rows(self._grid.neighbors, np.asarray(goals, dtype=np.int64)[changed], r,
+                          self._dist, int(UNREACHABLE), self._queue)
+            self._goals[r] = goals[changed]
+        fresh = np.flatnonzero(self._fresh[rows])
+        if fresh.size:   # PIBT's initial tie-breaker, at the agent's first step
+            r = rows[fresh]
+            self._priorities[r] = init_priorities(self._dist[r, cells[fresh]],
+                                                  self._grid.num_cells)
+            self._fresh[r] = False
+
+    def prepare(self, env: Any) -> None:
+        """Per-episode setup that no decision depends on, run by :meth:`reset`: the distance
+        rows of the agents' current goals (and the scorer's own, when it has ``prepare``).
+        The moves are the same as without it (the first step fills only what is missing)."""
+        instance = current_instance(env)
+        if instance is None:
+            return
+        prepare = getattr(self.scorer, "prepare", None)
+        if callable(prepare):
+            prepare(env)
+        if self._grid is None or instance.grid is not self._grid:
+            self._setup(env, instance.grid)
+        agents = instance_agents(env, instance)
+        if not agents:
+            return
+        rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
+        changed = np.flatnonzero(self._goals[rows] != instance.goals)
+        if changed.size:
+            r = rows[changed].astype(np.int64)
+            bfs_fill_rows(self._grid.neighbors, np.asarray(instance.goals, np.int64)[changed],
+                          r, self._dist, int(UNREACHABLE), self._queue)
+            self._goals[r] = instance.goals[changed]
+        if isinstance(self.guide_paths, RollingGuidePaths) and self.guide_paths.rolling is None:
+            self.guide_paths.reserve(self._grid.neighbors, self._dist, rows, instance.starts)
 
     def _fallen_back(self, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """Which of ``rows`` rank by distance this step (module docstring: the agent's own

@@ -1,0 +1,134 @@
+"""Rolling guide paths (``guide_budget = K``; mapf_env.planners.rolling_scatter and
+mapf_env.policies.guide.RollingGuidePaths): shortest paths at once, at most K searches a step,
+Scatter's passes over the following steps, the ring table holding only the future, and the
+policies' moves with the setup done at reset equal to the moves without it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_guide import _ring_swap, _run, _walk
+from test_shield import FixedScores
+
+from mapf_env.core.grid import GridMap
+from mapf_env.envs import parallel_env
+from mapf_env.errors import MapfEnvError
+from mapf_env.planners.rolling_scatter import RollingScatter
+from mapf_env.policies import make_policy
+from mapf_env.policies.guide import (
+    GuidePaths,
+    GuidePIBTPolicy,
+    RollingGuidePaths,
+    make_guide_paths,
+)
+from mapf_env.policies.shield import ShieldedPolicy
+
+
+def _open(n: int = 6) -> GridMap:
+    return GridMap.from_passable(np.ones((n, n), dtype=bool))
+
+
+def test_first_update_gives_shortest_paths_then_spends_the_budget():
+    grid = _open()
+    goals = np.array([5, 30, 35, 0])
+    cells = np.array([30, 5, 0, 35])
+    dist = grid.distance_matrix(goals)
+    guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
+    rows = np.arange(4)
+    assert guide.update(grid.neighbors, dist, rows, cells, goals) == 4
+    assert guide.searches == 1 and guide.rolling is not None and guide.rolling.passes == 1
+    for i in range(4):
+        path = _walk(guide, grid.neighbors, i, int(cells[i]))
+        assert path[0] == cells[i] and path[-1] == goals[i] and len(set(path)) == len(path)
+        assert len(path) - 1 <= dist[i, cells[i]] + guide.margin
+    searched = int(guide.rolling._queue[0])   # the first of the pass's order
+    for i in set(range(4)) - {searched}:      # not searched yet: still the shortest path
+        assert len(_walk(guide, grid.neighbors, i, int(cells[i]))) == dist[i, cells[i]] + 1
+    for step in range(2, 12):   # one search a step, never more
+        guide.update(grid.neighbors, dist, rows, cells, goals)
+        assert guide.searches <= step
+    # the passes stopped (pass 1 found collision-free paths: Scatter's rule) after 4 searches
+    assert guide.rolling.totals[0] == 0 and guide.rolling.passes == 1
+    assert guide.searches == 4 and guide.rolling._queue.size == 0
+
+
+def test_the_ring_table_holds_only_the_future():
+    grid = _open()
+    goals = np.array([5, 30, 35])
+    cells = np.array([30, 5, 0])
+    dist = grid.distance_matrix(goals)
+    planner = RollingScatter(grid.neighbors, 3, 16, rng=np.random.default_rng(1))
+    rows = np.arange(3)
+    planner.advance(0)
+    planner.start(rows, rows, cells, goals, dist)
+    planner.refine(2, rows, rows, cells, goals, dist)
+    for clock in (1, 3, 6, 9, 30):
+        planner.advance(clock)
+        held = 0
+        for i in range(3):
+            n = int(planner.lengths[i])
+            future = [t for t in range(n) if planner.t0[i] + t >= clock]
+            assert int(planner.retired[i]) == n - len(future)
+            held += len(future)
+        assert int(planner.count.sum()) == held
+        planner.refine(1, rows, rows, cells, goals, dist)
+
+
+def test_rolling_guide_on_the_ring_goes_round():
+    """Step 0: both agents take the top row head-on; the first search sends one of them the
+    long way round (it sees the other's path), and the episode ends as with Scatter's paths."""
+    inst = _ring_swap()
+    trail, soc = _run(GuidePIBTPolicy(seed=0, guide_budget=1), inst)
+    assert soc == 16 and len(trail) == 11
+
+
+def test_budget_moves_are_deterministic_and_conflict_free(data_dir):
+    env = parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1",
+                       num_agents=60, max_cycles=60, observations=False)
+    runs = []
+    for _ in range(2):
+        pol = ShieldedPolicy(FixedScores(3, ties=True), guide=True, guide_budget=5,
+                             guide_release=16)
+        env.reset(seed=2)
+        pol.reset(env, seed=2)
+        moves = []
+        while env.agents:
+            before = pol.guide_paths.searches if pol.guide_paths is not None else 0
+            act = pol.act(env, {a: None for a in env.agents})
+            assert pol.guide_paths.searches - before <= 5
+            _, _, _, _, infos = env.step(act)
+            assert not any(infos[a]["collisions"] for a in infos)
+            moves.append(act)
+        runs.append(moves)
+    assert runs[0] == runs[1]
+
+
+@pytest.mark.parametrize("spec", ["pibt", "pibt:guide=true", "learned"])
+def test_setup_at_reset_does_not_change_the_moves(spec, data_dir):
+    """reset fills the distance rows (prepare); a policy reset before the env (nothing to
+    prepare, the first step does it all) makes the same moves."""
+    envs = [parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1",
+                         num_agents=40, max_cycles=30, observations=False) for _ in range(2)]
+    early, late = make_policy(spec, seed=1), make_policy(spec, seed=1)
+    early.reset(envs[0], seed=1)   # before the env's first reset
+    envs[0].reset(seed=4)
+    envs[1].reset(seed=4)
+    late.reset(envs[1], seed=1)
+    while envs[0].agents:
+        a = early.act(envs[0], {x: None for x in envs[0].agents})
+        b = late.act(envs[1], {x: None for x in envs[1].agents})
+        assert a == b
+        envs[0].step(a)
+        envs[1].step(b)
+
+
+def test_guide_budget_is_checked():
+    assert type(make_guide_paths(2, 4)) is GuidePaths
+    assert isinstance(make_guide_paths(2, 4, budget=3), RollingGuidePaths)
+    for bad in (-1, True):
+        with pytest.raises(MapfEnvError):
+            make_guide_paths(2, 4, budget=bad)
+    with pytest.raises(MapfEnvError):
+        GuidePIBTPolicy(guide_budget=-2)
+    with pytest.raises(MapfEnvError):
+        ShieldedPolicy(FixedScores(0, ties=True), guide=True, guide_budget=-1)
