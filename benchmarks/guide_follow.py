@@ -99,7 +99,8 @@ def main(argv: list[str] | None = None) -> int:
         for spec in specs:
             rs = rows[(spec, n)]
             ok = [r["soc"] / r["lb"] for r in rs if r["success"]]
-            print(f"| {spec} | {n} | {len(rs)} | {np.mean([r['success'] for r in rs]):.2f} | "
+            solved = sum(bool(r["success"]) for r in rs)
+            print(f"| {spec} | {n} | {len(rs)} | {solved / len(rs):.3f} ({solved}) | "
                   f"{np.mean([r['isr'] for r in rs]):.3f} | "
                   f"{np.mean(ok) if ok else float('nan'):.3f} |")
     return 0

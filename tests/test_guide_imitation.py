@@ -111,3 +111,32 @@ def test_spec_of_a_guide_imitation_model(tmp_path):
         make_policy(f"learned:model={path}")
     with pytest.raises(MapfEnvError, match="jitter"):
         make_policy(f"learned:shield=none:model={path}:jitter=0.1")
+
+
+def test_sampled_student_is_seeded_and_never_walks_into_walls(tmp_path):
+    """``deterministic=False`` (the session-6 setting): the same seed gives the same episode,
+    the moves differ from the argmax somewhere, and no move leaves the free cells."""
+    from mapf_env.policies import make_policy
+
+    torch.manual_seed(0)
+    net = ScorerNet(11 * 81, (8,))
+    path = net.export(4, (*DENSE_CHANNELS, *GUIDE_CHANNELS)).save(tmp_path / "g.npz")
+    inst = _small()[1]
+    runs = []
+    for spec in ("deterministic=false", "deterministic=false", "deterministic=true"):
+        pol = make_policy(f"learned:shield=none:model={path}:rule=yield:{spec}", seed=3)
+        assert pol.deterministic == (spec == "deterministic=true")
+        env = parallel_env(inst.grid, None, num_agents=8, max_cycles=30, observations=False)
+        env.reset(seed=3, options={"instance": inst})
+        pol.reset(env, seed=3)
+        moves = []
+        while env.agents:
+            acts = pol.act(env, {a: None for a in env.agents})
+            cells = env.unwrapped.positions
+            for a, m in acts.items():
+                assert inst.grid.neighbors[cells[env.unwrapped.agent_index(a)], m] >= 0
+            moves.append(acts)
+            env.step(acts)
+        runs.append(moves)
+    assert runs[0] == runs[1]
+    assert runs[0] != runs[2]

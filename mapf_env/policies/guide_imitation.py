@@ -25,6 +25,7 @@ Measured in docs/rl.md ("A model that imitates the guided shield").
 
 from __future__ import annotations
 
+import time
 from typing import Any
 
 import numpy as np
@@ -124,6 +125,9 @@ class GuideImitationPolicy(GuidePIBTPolicy):
         self.temperature = float(temperature)
         self.rule = rule
         self._observer: DenseObserver | None = None
+        #: seconds of the last :meth:`act`: ``features_s`` (windows and guide channels),
+        #: ``scores_s`` (the network), ``rule_s`` (argmax or sample, then the rule)
+        self.last_timing: dict[str, float] = {}
 
     def reset(self, env: Any, seed: int | None = None) -> None:
         super().reset(env, seed)
@@ -158,11 +162,14 @@ class GuideImitationPolicy(GuidePIBTPolicy):
             priorities = self._step_priorities(rows, cells == instance.goals)
         if not agents:
             return dict.fromkeys(observations, 0)
+        t0 = time.perf_counter()
         x = self.features(env, agents, rows, cells, priorities)
+        t1 = time.perf_counter()
         self.last_features, self.last_cells, self.last_goals = x, cells, instance.goals
         if self.scorer is None:
             return teacher
         scores = self.scorer.scores(x).astype(np.float64)
+        t2 = time.perf_counter()
         neighbors = self._grid.neighbors
         blocked = neighbors[cells] < 0
         blocked[:, 0] = False
@@ -175,11 +182,15 @@ class GuideImitationPolicy(GuidePIBTPolicy):
             p /= p.sum(axis=1, keepdims=True)
             u = self._rng.random((p.shape[0], 1))
             act = np.minimum((p.cumsum(axis=1) < u).sum(axis=1), 4).astype(np.int64)
+            wall = blocked[np.arange(act.shape[0]), act]   # a rounding tail past the last move
+            act[wall] = scores[wall].argmax(axis=1)
         if self.rule == "yield":
             from mapf_env.policies.guide_follow import yield_rule
 
             ranked = priorities + 1e-6 * rows / max(1, len(self._agents))
             act = yield_rule(neighbors, cells, scores, act, ranked)
+        self.last_timing = {"features_s": t1 - t0, "scores_s": t2 - t1,
+                            "rule_s": time.perf_counter() - t2}
         values = act.tolist()
         row = {agent: i for i, agent in enumerate(agents)}
         return {agent: values[row[agent]] if agent in row else 0 for agent in observations}

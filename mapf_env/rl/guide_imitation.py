@@ -4,14 +4,16 @@ Teacher: ``pibt:guide=true:guide_release=16`` (:class:`~mapf_env.policies.guide.
 drives one-shot episodes (128 steps) of POGEMA 1.4.0's draws on the raw-data marking (the one
 the shared instance file follows) with draw seeds ``seed0 + k``; ``seed0`` must be >= 2000, so
 that neither the evaluation draws (the shared file, seeds 0-127) nor the validation draws
-(1000-1031) are seen. Every step each agent on the map gives one sample: its dense window plus
+(1000-1127) are seen. Every step each agent on the map gives one sample: its dense window plus
 the guide channels (:func:`mapf_env.policies.guide_imitation.observe_features`, computed from the
 teacher's own guide paths and priorities) and the teacher's move. Agents idle on their goals
 with no guide intention in their window are kept with probability ``keep_idle``.
 
 Training reuses :func:`mapf_env.rl.dense_imitation.fit` (masked cross-entropy, Adam) on
 :class:`~mapf_env.rl.dense_data.DenseDataset` (int8 windows); validation runs the student
-unshielded on the validation draws.
+unshielded on the validation draws (``--validate-seeds``, default 1000-1127; ``--sample``:
+the student samples its moves, as ``learned:shield=none:model=PATH:rule=yield:deterministic=false``
+runs it, both while it drives DAgger and in validation).
 
     python -m mapf_env.rl.guide_imitation --out runs/guideimit/model.npz \\
         --dataset runs/guideimit/demos.npz --agents 64,96,128,160,192 --episodes 8 --seed 2000
@@ -34,7 +36,7 @@ from mapf_env.policies.guide_imitation import GuideImitationPolicy
 from mapf_env.policies.learned import GUIDE_CHANNELS
 from mapf_env.rl.dense_data import DenseDataset, scales_of
 
-#: The first draw seed training may use (evaluation 0-127, validation 1000-1031 are below).
+#: The first draw seed training may use (evaluation 0-127, validation 1000-1127 are below).
 MIN_TRAIN_SEED = 2000
 
 
@@ -69,12 +71,13 @@ def _env_for(inst: Any) -> Any:
 
 def record(num_agents: int, episodes: int, *, seed: int, radius: int = 4,
            sample_rate: float = 0.5, keep_idle: float = 0.1, learner: Any = None,
-           rule: str = "none", instances: list[Any] | None = None) -> DenseDataset:
+           rule: str = "none", instances: list[Any] | None = None,
+           deterministic: bool = True) -> DenseDataset:
     """Samples of ``episodes`` episodes at ``num_agents`` (draw seeds ``seed + k``;
     ``instances`` overrides the draws, for tests on small maps). Without ``learner`` the
     teacher drives; with a learner model (DAgger) the unshielded student drives and the
     teacher labels the states it reaches (:class:`GuideImitationPolicy` ``label=True``; the
-    student's ``rule``)."""
+    student's ``rule``, argmax or, ``deterministic=False``, sampled moves)."""
     from mapf_env.policies.base import reset_policy
 
     if instances is None and seed < MIN_TRAIN_SEED:
@@ -92,7 +95,7 @@ def record(num_agents: int, episodes: int, *, seed: int, radius: int = 4,
         env = _env_for(inst)
         obs, _ = env.reset(seed=seed + k)
         driver = GuideImitationPolicy(learner, label=True, radius=radius, seed=seed + k,
-                                      rule=rule)
+                                      rule=rule, deterministic=deterministic)
         reset_policy(driver, env, seed=seed + k)
         base = env.unwrapped
         neighbors = inst.grid.neighbors
@@ -161,8 +164,16 @@ def main(argv: list[str] | None = None) -> int:
                    help="the student's rule while it drives DAgger and in validation")
     p.add_argument("--dagger-episodes", type=int, default=20, help="per agent count and round")
     p.add_argument("--validate-agents", default="",
-                   help="after each round, the unshielded CSR on the validation draws 1000-1031 "
-                        "(raw marking) at these counts; each round's model saved as OUT-rK.npz")
+                   help="after each round, the unshielded CSR on the validation draws "
+                        "(--validate-seeds, raw marking) at these counts; each round's model "
+                        "saved as OUT-rK.npz")
+    p.add_argument("--validate-seeds", default="1000-1127",
+                   help="validation draw seeds A-B (inside 1000-1127)")
+    p.add_argument("--sample", action="store_true",
+                   help="the student samples its moves (temperature 1) while it drives DAgger "
+                        "and in validation, instead of its argmax")
+    p.add_argument("--validate-sample", action="store_true",
+                   help="validation only: the student samples its moves (DAgger unchanged)")
     p.add_argument("--record-only", action="store_true")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
@@ -190,13 +201,19 @@ def main(argv: list[str] | None = None) -> int:
                log=log)
     scorer = net.export(radius, channels)
     checks = [int(c) for c in args.validate_agents.split(",") if c]
+    lo, _, hi = args.validate_seeds.partition("-")
+    vseeds = list(range(int(lo), int(hi or lo) + 1))
+    if not vseeds or vseeds[0] < 1000 or vseeds[-1] > 1127:
+        p.error(f"expected validation seeds inside 1000-1127, found {args.validate_seeds}")
 
     def check(tag: str, model: Any) -> dict[int, dict[str, float]]:
         if not checks:
             return {}
-        res = validate(model, checks, list(range(1000, 1032)), rule=args.rule)
+        res = validate(model, checks, vseeds, rule=args.rule,
+                       deterministic=not (args.sample or args.validate_sample))
         model.save(Path(args.out).with_name(f"{Path(args.out).stem}-{tag}.npz"))
-        log(f"validation {tag}: " + ", ".join(f"N={n} CSR {v['csr']:.2f} ISR {v['isr']:.3f}"
+        log(f"validation {tag}: " + ", ".join(f"N={n} CSR {v['csr']:.3f} of {v['episodes']} "
+                                              f"ISR {v['isr']:.4f}"
                                               for n, v in res.items()))
         return res
 
@@ -206,6 +223,7 @@ def main(argv: list[str] | None = None) -> int:
         parts = [data]
         for c, n in enumerate(counts):
             part = record(n, args.dagger_episodes, learner=scorer, rule=args.rule,
+                          deterministic=not args.sample,
                           seed=args.seed + 100_000 * (r + 1) + 1000 * c)
             log(f"dagger {r} N={n}: {len(part)} samples {part.meta}")
             parts.append(part)
