@@ -107,7 +107,9 @@ def test_spec_of_a_guide_imitation_model(tmp_path):
     path = net.export(4, (*DENSE_CHANNELS, *GUIDE_CHANNELS)).save(tmp_path / "g.npz")
     pol = make_policy(f"learned:shield=none:model={path}:rule=yield", seed=0)
     assert isinstance(pol, GuideImitationPolicy) and pol.rule == "yield"
-    with pytest.raises(MapfEnvError, match="shield=none"):
-        make_policy(f"learned:model={path}")
+    # with the shield it is the guided shield ranking by the model (tests/test_learned_guide.py)
+    from mapf_env.policies.learned_guide import GuideModelShield
+
+    assert isinstance(make_policy(f"learned:model={path}"), GuideModelShield)
     with pytest.raises(MapfEnvError, match="jitter"):
         make_policy(f"learned:shield=none:model={path}:jitter=0.1")

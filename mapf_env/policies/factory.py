@@ -18,7 +18,8 @@
   (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``fallback_after``, ``team_fallback_after``, ``guide``,
   ``guide_weight``, ``guide_margin``, ``guide_release`` (defaults from the model card),
-  ``model``, ``temperature``, ``deterministic``); ``"learned:shield=lacam"`` plans with LaCAM
+  ``model``: a dense or a guide-imitation model, :mod:`mapf_env.policies.learned_guide`;
+  ``temperature``, ``deterministic``); ``"learned:shield=lacam"`` plans with LaCAM
   whose PIBT calls rank moves by the model (:mod:`mapf_env.policies.learned_lacam`);
 * ``"rhcr"`` (options ``window`` 20, ``period`` 5, ``lookahead`` (default ``period``),
   ``lanes`` 2, ``plan_lanes`` ``auto``, ``crowded`` 0.04, ``restarts`` 3, ``repair``,

@@ -38,7 +38,11 @@ from mapf_env.errors import MapfEnvError
 from mapf_env.policies.base import instance_agents
 
 MODEL_FORMAT = 1
+#: The shipped model that ``learned`` and ``learned:shield=none`` run (``mapf_env/data/models``).
 BUNDLED_MODEL = "learned-dense"
+#: The shipped dense-only model (8 dense channels): what the variants that need a dense model
+#: run by default (``learned:shield=lacam``, ``learned:shield=none:guide=true``).
+BUNDLED_DENSE_MODEL = "learned-dense"
 #: Policy-side guide channels of the guide-imitation experiment
 #: (:mod:`mapf_env.policies.guide_imitation`); a model may end with them.
 GUIDE_CHANNELS: tuple[str, ...] = ("guide_self", "guide_next", "priority_above")
@@ -47,6 +51,11 @@ GUIDE_CHANNELS: tuple[str, ...] = ("guide_self", "guide_next", "priority_above")
 def bundled_model_path() -> Path:
     """The ``.npz`` of the model shipped with the package (``mapf_env/data/models``)."""
     return Path(__file__).resolve().parent.parent / "data" / "models" / f"{BUNDLED_MODEL}.npz"
+
+
+def bundled_dense_path() -> Path:
+    """The ``.npz`` of the shipped dense-only model (:data:`BUNDLED_DENSE_MODEL`)."""
+    return bundled_model_path().with_name(f"{BUNDLED_DENSE_MODEL}.npz")
 
 
 def card_path(model_path: str | Path) -> Path:

@@ -11,11 +11,13 @@ from typing import Any
 from mapf_env.errors import MapfEnvError
 from mapf_env.policies.learned import (
     GUIDE_CHANNELS,
+    LearnedPolicy,
     MLPScorer,
+    bundled_dense_path,
     bundled_model_path,
     card_path,
-    load_learned,
 )
+from mapf_env.policies.learned_guide import is_guide_model
 from mapf_env.policies.learned_lacam import make_learned_lacam
 from mapf_env.policies.shield import ShieldedPolicy
 
@@ -68,24 +70,33 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     if shield_only and unshielded:  # no PIBT step runs: these would be silently ignored
         raise MapfEnvError(f"expected options {shield_only} only with a shield "
                            f"(learned:shield=pibt or lacam)")
-    path = Path(options.get("model") or bundled_model_path())
-    if options.get("model") and MLPScorer.load(path).channels[-len(GUIDE_CHANNELS):] == \
-            GUIDE_CHANNELS:
-        return _guide_imitation(path, options, unshielded, seed)
+    explicit = options.get("model")
+    # the LaCAM hook and the guide follower read dense windows only: by default they run the
+    # shipped dense model (the same file as the shipped model while that one is dense)
+    dense_only = shield == "lacam" or (unshielded and options.get("guide") is True)
+    path = Path(explicit) if explicit else (bundled_dense_path() if dense_only
+                                            else bundled_model_path())
+    scorer = MLPScorer.load(path)
+    card: dict[str, Any] = {}
+    if card_path(path).is_file():
+        card = json.loads(card_path(path).read_text())
+    if is_guide_model(scorer):
+        if dense_only:
+            raise MapfEnvError(f"{path}: expected a dense model (8 dense channels) for "
+                               f"learned:shield=lacam and learned:shield=none:guide=true, "
+                               f"found a guide-imitation model (channels {list(GUIDE_CHANNELS)})")
+        return _guide_model(scorer, card, options, unshielded, seed)
     follow_only = sorted({"rule", "jitter"} & set(options))
     if follow_only and not (unshielded and options.get("guide") is True):
         raise MapfEnvError(f"expected options {follow_only} only with "
                            f"learned:shield=none:guide=true")
-    card: dict[str, Any] = {}
-    if card_path(path).is_file():
-        card = json.loads(card_path(path).read_text())
     if shield == "lacam":
-        return make_learned_lacam(MLPScorer.load(path), options, card, seed=seed,
+        return make_learned_lacam(scorer, options, card, seed=seed,
                                   time_limit=time_limit)
     name = "learned:shield=none" if unshielded else "learned"
-    policy = load_learned(path, temperature=float(options.get("temperature", 1.0)),
-                          deterministic=bool(options.get("deterministic", False)), seed=seed,
-                          name=name)
+    policy = LearnedPolicy(scorer, temperature=float(options.get("temperature", 1.0)),
+                           deterministic=bool(options.get("deterministic", False)), seed=seed,
+                           name=name)
     if unshielded and options.get("guide", False) is True:
         # guide paths followed without a shield; the model moves the agents off their paths
         # (mapf_env.policies.guide_follow; docs/rl.md "Unshielded guide-path followers")
@@ -121,26 +132,62 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
                           name=name if swap else "learned:swap=false")
 
 
-def _guide_imitation(path: Path, options: dict[str, Any], unshielded: bool,
-                     seed: int | None) -> Any:
-    """``learned:shield=none:model=PATH`` for a guide-imitation model (its channels end with
-    :data:`~mapf_env.policies.learned.GUIDE_CHANNELS`): the unshielded student of
-    :mod:`mapf_env.policies.guide_imitation`; options ``rule`` (``none``, default, or
-    ``yield``), ``deterministic`` (default true), ``temperature``, ``guide_release`` (16),
-    ``guide_margin`` (10)."""
-    from mapf_env.policies.guide_imitation import GuideImitationPolicy
+def _guide_model(scorer: MLPScorer, card: dict[str, Any], options: dict[str, Any],
+                 unshielded: bool, seed: int | None) -> Any:
+    """``learned`` for a guide-imitation model (channels ending with
+    :data:`~mapf_env.policies.learned.GUIDE_CHANNELS`; the card's ``kind`` is
+    ``guide-imitation``).
 
-    allowed = {"shield", "model", "rule", "deterministic", "temperature", "guide_release",
-               "guide_margin"}
+    * ``shield=pibt`` (default): :class:`~mapf_env.policies.learned_guide.GuideModelShield`, the
+      guided shield ranking moves by the model; options ``swap``, ``heuristic_weight``,
+      ``fallback_after``, ``team_fallback_after``, ``guide_weight``, ``guide_margin``,
+      ``guide_release`` (defaults: the card's ``shield`` entry, else
+      :data:`~mapf_env.policies.learned_guide.GUIDE_SHIELD_DEFAULTS`); ``guide`` may only be
+      true.
+    * ``shield=none``: :class:`~mapf_env.policies.guide_imitation.GuideImitationPolicy`, the
+      model's own moves under its execution rule; options ``rule`` (``none`` or ``yield``),
+      ``deterministic``, ``temperature``, ``guide_release``, ``guide_margin`` (defaults: the
+      card's ``unshielded`` entry, else ``rule=none``, deterministic, 16, 10).
+    """
+    from mapf_env.policies.learned_guide import GUIDE_SHIELD_DEFAULTS, GuideModelShield
+
+    if unshielded:
+        from mapf_env.policies.guide_imitation import GuideImitationPolicy
+
+        allowed = {"shield", "model", "rule", "deterministic", "temperature", "guide_release",
+                   "guide_margin"}
+        extra = sorted(set(options) - allowed)
+        if extra:
+            raise MapfEnvError(f"expected options of learned:shield=none with a guide-imitation "
+                               f"model among {sorted(allowed)}, found {extra}")
+        shipped = card.get("unshielded", {})
+        rule = str(options.get("rule", shipped.get("rule", "none")))
+        return GuideImitationPolicy(
+            scorer, rule=rule,
+            deterministic=bool(options.get("deterministic", shipped.get("deterministic", True))),
+            temperature=float(options.get("temperature", shipped.get("temperature", 1.0))),
+            release_after=int(options.get("guide_release", shipped.get("guide_release", 16))),
+            margin=int(options.get("guide_margin", shipped.get("guide_margin", 10))), seed=seed,
+            name="learned:shield=none" + "".join(
+                f":{k}={options[k]}" for k in ("rule", "deterministic", "temperature",
+                                               "guide_release", "guide_margin") if k in options))
+    allowed = {"shield", "model", "swap", "heuristic_weight", "fallback_after",
+               "team_fallback_after", "guide", "guide_weight", "guide_margin", "guide_release"}
     extra = sorted(set(options) - allowed)
-    if not unshielded or extra:
-        raise MapfEnvError(f"expected a guide-imitation model only as learned:shield=none:"
-                           f"model=PATH with options {sorted(allowed)}, found shield "
-                           f"{options.get('shield', 'pibt')!r} and {extra}")
-    rule = str(options.get("rule", "none"))
-    return GuideImitationPolicy(
-        MLPScorer.load(path), rule=rule, deterministic=bool(options.get("deterministic", True)),
-        temperature=float(options.get("temperature", 1.0)),
-        release_after=int(options.get("guide_release", 16)),
-        margin=int(options.get("guide_margin", 10)), seed=seed,
-        name=f"learned:shield=none:imitate=guide:rule={rule}")
+    if extra:
+        raise MapfEnvError(f"expected options of learned (shield=pibt) with a guide-imitation "
+                           f"model among {sorted(allowed)}, found {extra}")
+    if options.get("guide", True) is not True:
+        raise MapfEnvError(f"expected learned:guide=true (or no guide option) with a "
+                           f"guide-imitation model, found guide={options['guide']!r}")
+    shipped = {**GUIDE_SHIELD_DEFAULTS, **card.get("shield", {})}
+    value = lambda key: options.get(key, shipped[key])  # noqa: E731
+    swap = bool(value("swap"))
+    return GuideModelShield(
+        scorer, swap=swap, heuristic_weight=float(value("heuristic_weight")),
+        fallback_after=int(value("fallback_after")),
+        team_fallback_after=int(value("team_fallback_after")),
+        guide_weight=float(value("guide_weight")), guide_margin=int(value("guide_margin")),
+        guide_release=int(value("guide_release")),
+        name="learned" + "".join(f":{k}={options[k]}" for k in sorted(options)
+                                 if k not in ("shield", "model")))
