@@ -132,3 +132,42 @@ def test_guide_budget_is_checked():
         GuidePIBTPolicy(guide_budget=-2)
     with pytest.raises(MapfEnvError):
         ShieldedPolicy(FixedScores(0, ties=True), guide=True, guide_budget=-1)
+
+
+def test_one_budget_per_step_however_many_updates():
+    """A scorer may update the guide before the policy in the same step (GuideModelScores):
+    after begin_step the calls of one step share one budget."""
+    grid = _open()
+    goals = np.array([5, 30, 35, 0])
+    cells = np.array([30, 5, 0, 35])
+    dist = grid.distance_matrix(goals)
+    rows = np.arange(4)
+    guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
+    guide.begin_step()
+    for _ in range(3):
+        guide.update(grid.neighbors, dist, rows, cells, goals)
+    assert guide.searches == 1 and guide.clock == 0
+    guide.begin_step()
+    guide.update(grid.neighbors, dist, rows, cells, goals)
+    guide.update(grid.neighbors, dist, rows, cells, goals)
+    assert guide.searches == 2 and guide.clock == 1
+
+
+@pytest.mark.parametrize("budget", [0, 4])
+def test_lifelong_goals_are_replanned_within_the_budget(budget, data_dir):
+    """Lifelong: new goals get shortest paths at once and one search each later; every move
+    is executed (PIBT), agents keep reaching goals."""
+    env = parallel_env("warehouse-10-20-10-2-1", None, num_agents=30, max_cycles=120,
+                       observations=False, task_mode="lifelong", goals="random")
+    pol = GuidePIBTPolicy(seed=0, guide_budget=budget, release_after=16)
+    env.reset(seed=1)
+    pol.reset(env, seed=1)
+    reached = 0
+    while env.agents:
+        goals = env.unwrapped.goals.copy()
+        before = getattr(pol.guide, "searches", 0)
+        _, _, _, _, infos = env.step(pol.act(env, {a: None for a in env.agents}))
+        assert getattr(pol.guide, "searches", 0) - before <= budget
+        assert not any(infos[a]["collisions"] for a in infos)
+        reached += int((env.unwrapped.goals != goals).sum())
+    assert reached > 30

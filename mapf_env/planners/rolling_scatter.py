@@ -16,7 +16,9 @@ the agents move:
   caller spends ``budget`` searches per step (:meth:`RollingScatter.refine`), so a pass over N
   agents takes ``ceil(N / budget)`` steps; the number of searches, never the clock, decides.
 * **Passes.** A pass sums the collisions of each path it plans, counted when it is planned.
-  Passes go on as Scatter's: at least two, then while a pass lowers that total by at least
+  An agent whose search could not improve its path is skipped (no search counted): one on its
+  goal, where its path ends, or one on its path on time whose rest is shortest and collides
+  with nothing. Passes go on as Scatter's: at least two, then while a pass lowers that total by at least
   ``min_gain`` (5 %), the total is above 0 and fewer than ``max_passes`` passes ran. An agent
   whose goal changes later is replanned once, by the running pass or, when the passes are
   over, in a pass of its own (after the first goals' passes).
@@ -71,29 +73,53 @@ def _shortest(neighbors, dist, drow, start, cap, out):
 def _retire(count, idsum, flat, offsets, lengths, t0, retired, clock):
     """Take the path cells at steps before ``clock`` out of the ring (each agent's cells in order,
     so the work is one cell per agent and step)."""
-    horizon = count.shape[1]
+    horizon = count.shape[0]
     for i in range(lengths.shape[0]):
         n = min(lengths[i], horizon)
         lo = offsets[i]
         while retired[i] < n and t0[i] + retired[i] < clock:
             t = retired[i]
             s = (t0[i] + t) % horizon
-            count[flat[lo + t], s] -= 1
-            idsum[flat[lo + t], s] -= i + 1
+            count[s, flat[lo + t]] -= 1
+            idsum[s, flat[lo + t]] -= i + 1
             retired[i] += 1
+
+
+@nb.njit(cache=True, nogil=True)
+def _settled(dist, drow, cell, clock, flat, lo, n, t0, retired, agent, count, idsum, goal_time):
+    """Whether a search could not improve the agent's path: it stands on its goal, where its
+    path ends, or on its path on time with a rest that is shortest and collides with nothing."""
+    if np.int64(dist[drow, cell]) == 0 and flat[lo + n - 1] == cell:
+        return True   # on its goal, which its path ends on
+    j = clock - t0
+    if j < 0 or j >= n or flat[lo + j] != cell or n - 1 - j != np.int64(dist[drow, cell]):
+        return False
+    horizon = count.shape[0]
+    _enroll(count, idsum, goal_time, flat, lo, lo + n, agent, -1, retired, t0 % horizon, t0)
+    c = _path_collisions(count, idsum, goal_time, flat, lo + j, lo + n, clock % horizon, clock)
+    _enroll(count, idsum, goal_time, flat, lo, lo + n, agent, 1, retired, t0 % horizon, t0)
+    return c == 0
 
 
 @nb.njit(cache=True, nogil=True)
 def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search, flat, offsets,
             lengths, t0, retired, count, idsum, goal_time, closed_parent, closed_g, used, heap,
-            load, node_v, node_g, node_parent, buf, node_c, coll, deeper_first, weight):
+            load, node_v, node_g, node_parent, buf, node_c, coll, deeper_first, weight,
+            max_expand):
     """Give each ``agents[k]`` a new path from ``starts[k]`` at ``clock``: Scatter's search
-    when ``search`` (else its shortest path); ``coll[k]``: the new path's collisions."""
-    horizon = count.shape[1]
+    when ``search`` (else its shortest path); ``coll[k]``: the new path's collisions, -1 where
+    the search was skipped (:func:`_settled`)."""
+    horizon = count.shape[0]
     base = clock % horizon
     for k in range(agents.shape[0]):
         i = agents[k]
         lo = offsets[i]
+        coll[k] = 0
+        if search and lengths[i] > 0 and _settled(dist, drows[k], starts[k], clock, flat, lo,
+                                                    lengths[i], t0[i], retired[i], i, count,
+                                                    idsum, goal_time):
+            coll[k] = -1   # no search: its rest is shortest and collision-free
+            continue
         if lengths[i] > 0:   # the remaining part of the old path leaves the table
             _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1, retired[i],
                     t0[i] % horizon, t0[i])
@@ -101,7 +127,8 @@ def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search
         if search:
             n = _search(neighbors, dist, drows[k], starts[k], goals[k], bound, count, idsum,
                         goal_time, closed_parent, closed_g, used, heap, load, node_v, node_g,
-                        node_parent, buf, deeper_first, weight, node_c, base, clock)
+                        node_parent, buf, deeper_first, weight, node_c, base, clock,
+                        max_expand)
         else:
             n = _shortest(neighbors, dist, drows[k], starts[k], bound + 1, buf)
         if n > 0:
@@ -110,7 +137,6 @@ def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search
             lengths[i] = n
             t0[i] = clock
             retired[i] = 0
-        coll[k] = 0
         if lengths[i] > 0:
             if n > 0 and search:
                 coll[k] = _path_collisions(count, idsum, goal_time, flat, lo, lo + n, base,
@@ -145,12 +171,14 @@ class RollingScatter:
         min_gain: a new pass starts only after a pass that lowered the total by this fraction.
         deeper_first, collision_weight: the search's order, as
             :class:`~mapf_env.planners.scatter.Scatter`'s (defaults: lacam3's).
+        max_expand: a search that expanded this many cells without reaching the goal gives up
+            (the agent keeps its path; 0: no cap).
     """
 
     def __init__(self, neighbors: np.ndarray, num_agents: int, horizon: int, *,
                  margin: int = 10, rng: np.random.Generator, max_passes: int = 10,
                  min_gain: float = 0.05, deeper_first: bool = False,
-                 collision_weight: int = 0) -> None:
+                 collision_weight: int = 0, max_expand: int = 0) -> None:
         n = int(num_agents)
         cells = neighbors.shape[0]
         self.neighbors = neighbors
@@ -161,13 +189,14 @@ class RollingScatter:
         self.min_gain = float(min_gain)
         self.deeper_first = bool(deeper_first)
         self.collision_weight = np.int64(collision_weight)
+        self.max_expand = np.int64(max_expand)
         self.offsets = np.arange(n + 1, dtype=np.int64) * self.horizon
         self.flat = np.zeros(n * self.horizon, dtype=np.int32)
         self.lengths = np.zeros(n, dtype=np.int64)
         self.t0 = np.zeros(n, dtype=np.int64)
         self.retired = np.zeros(n, dtype=np.int64)
-        self.count = np.zeros((cells, self.horizon), dtype=np.uint16 if n < 2**16 else np.int32)
-        self.idsum = np.zeros((cells, self.horizon), dtype=np.int32 if n < 2**15 else np.int64)
+        self.count = np.zeros((self.horizon, cells), dtype=np.uint16 if n < 2**16 else np.int32)
+        self.idsum = np.zeros((self.horizon, cells), dtype=np.int32 if n < 2**15 else np.int64)
         # written once now: fresh pages cost a fault on first touch (about 15 ms for the 15 MB
         # of 450 agents on warehouse-10-20-10-2-1 on this project's VM), here rather than in
         # the first searches
@@ -203,7 +232,7 @@ class RollingScatter:
                 self.retired, self.count, self.idsum, self.goal_time, self._closed_parent,
                 self._closed_g, self._used, self._heap, self._load, self._node_v, self._node_g,
                 self._node_parent, self._buf, self._node_c, coll, self.deeper_first,
-                self.collision_weight)
+                self.collision_weight, self.max_expand)
         return coll
 
     def advance(self, clock: int) -> None:
@@ -270,8 +299,8 @@ class RollingScatter:
             if take.size == 0:
                 continue
             coll = self._run(take, drows[k], cells[k], goals[k], dist, True)
-            self._running += int(coll.sum())
-            done += int(take.size)
+            self._running += int(coll[coll > 0].sum())
+            done += int((coll >= 0).sum())
         self.searches += done
         return done
 

@@ -22,7 +22,7 @@ avoid one (LaCAM uses w = 12 with margin 30; docs/planners.md has the measuremen
 ``keep_best=True`` the paths of the best full pass (fewest collisions, then shortest) are kept,
 not the last pass's, passes go on while they beat that best by ``min_gain``, and once a pass is
 collision-free they go on while they shorten the paths. Collisions are counted against a
-``(cells, horizon)`` table of occupant counts (an edge swap is recognised when the two cells hold
+``(horizon, cells)`` table of occupant counts (an edge swap is recognised when the two cells hold
 one agent each and it is the same one). The result is only guidance: correctness never depends
 on it.
 """
@@ -92,14 +92,14 @@ def _collisions(count, idsum, goal_time, src, dst, t, base, clock):
     """Collisions of moving ``src -> dst`` between ``t`` and ``t + 1`` against the table
     (``t`` relative to the search's start at absolute time ``clock``, held in column ``base``;
     ``goal_time`` holds absolute arrival times)."""
-    horizon = count.shape[1]
+    horizon = count.shape[0]
     c = 0
     if t + 1 < horizon:
         nxt = _slot(base, t + 1, horizon)
         now = _slot(base, t, horizon)
-        c += count[dst, nxt]
-        if (count[src, nxt] == 1 and count[dst, now] == 1
-                and idsum[src, nxt] == idsum[dst, now]):
+        c += count[nxt, dst]
+        if (count[nxt, src] == 1 and count[now, dst] == 1
+                and idsum[nxt, src] == idsum[now, dst]):
             c += 1
     if goal_time[dst] >= 0 and clock + t + 1 > goal_time[dst]:
         c += 1
@@ -110,14 +110,14 @@ def _collisions(count, idsum, goal_time, src, dst, t, base, clock):
 def _path_collisions(count, idsum, goal_time, flat, lo, hi, base, clock):
     """Collisions of the path ``flat[lo:hi]`` (starting at ``clock``, column ``base``) against
     the table (the path itself not in it)."""
-    horizon = count.shape[1]
+    horizon = count.shape[0]
     c = 0
     for t in range(hi - lo - 1):
         c += _collisions(count, idsum, goal_time, flat[lo + t], flat[lo + t + 1], t, base, clock)
     last = hi - lo - 1
     goal = flat[hi - 1]
     for t in range(last + 1, horizon):
-        c += count[goal, _slot(base, t, horizon)]
+        c += count[_slot(base, t, horizon), goal]
     return c
 
 
@@ -125,22 +125,23 @@ def _path_collisions(count, idsum, goal_time, flat, lo, hi, base, clock):
 def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign, first, base, clock):
     """Add (``sign`` 1) or remove (-1) the path ``flat[lo:hi]`` from its ``first`` cell on; it
     starts at absolute time ``clock``, held in column ``base``."""
-    horizon = count.shape[1]
+    horizon = count.shape[0]
     for t in range(first, min(hi - lo, horizon)):
         v = flat[lo + t]
         s = _slot(base, t, horizon)
-        count[v, s] += sign
-        idsum[v, s] += sign * (agent + 1)
+        count[s, v] += sign
+        idsum[s, v] += sign * (agent + 1)
     goal_time[flat[hi - 1]] = (clock + hi - lo - 1) if sign > 0 else -1
 
 
 @nb.njit(cache=True, nogil=True)
 def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, closed_parent,
             closed_g, used, heap, load, node_v, node_g, node_parent, out, deeper_first, weight,
-            node_c, base, clock):
+            node_c, base, clock, max_expand):
     """Best-first search of the module docstring from ``start`` at absolute time ``clock``
     (column ``base`` of the table), distances ``dist[drow]``; writes the path into ``out`` and
-    returns its length in cells (0 when no path within the bound)."""
+    returns its length in cells (0 when no path within the bound, or when ``max_expand > 0``
+    cells were expanded without reaching the goal)."""
     size = 0
     pool = 0
     node_v[0] = start
@@ -164,6 +165,8 @@ def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, 
         nused += 1
         if v == goal:
             found = v
+            break
+        if max_expand > 0 and nused >= max_expand:
             break
         g = node_g[node]
         coll = node_c[node]
@@ -215,7 +218,7 @@ def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, fla
         bound = dist[i, starts[i]] + margin
         n = _search(neighbors, dist, i, starts[i], goals[i], bound, count, idsum, goal_time,
                     closed_parent, closed_g, used, heap, load, node_v, node_g, node_parent, buf,
-                    deeper_first, weight, node_c, 0, 0)
+                    deeper_first, weight, node_c, 0, 0, 0)
         if n > 0:
             for t in range(n):
                 flat[lo + t] = buf[t]
@@ -294,8 +297,8 @@ class Scatter:
         horizon = int(shortest.max(initial=0)) + margin + 2
         # compact occupancy tables: at most n agents share a (cell, time), and their id sum
         # stays below n * (n + 1) / 2 (4,000 agents on 55,760 cells x 490 steps: 164 MB, not 328)
-        count = np.zeros((num_cells, horizon), dtype=np.uint16 if n < 2**16 else np.int32)
-        idsum = np.zeros((num_cells, horizon), dtype=np.int32 if n < 2**15 else np.int64)
+        count = np.zeros((horizon, num_cells), dtype=np.uint16 if n < 2**16 else np.int32)
+        idsum = np.zeros((horizon, num_cells), dtype=np.int32 if n < 2**15 else np.int64)
         goal_time = np.full(num_cells, -1, dtype=np.int64)
         closed_parent = np.full(num_cells, -1, dtype=np.int32)
         closed_g = np.full(num_cells, -1, dtype=np.int64)

@@ -191,15 +191,25 @@ class RollingGuidePaths(GuidePaths):
         self.budget = int(budget)
         self.deeper_first = bool(deeper_first)
         self.clock = -1
+        self._managed = False
+        self._refined_at = -2
         self.searches = 0
         self.rolling: RollingScatter | None = None
+
+    def begin_step(self) -> None:
+        """A policy's new step (its ``act``): the :meth:`update` calls until the next
+        ``begin_step`` belong to it and share one budget (a scorer that reads the guide may
+        call :meth:`update` before the policy does). Without it every call is a step."""
+        self._managed = True
+        self.clock += 1
 
     def update(self, neighbors: np.ndarray, dist: Any, rows: np.ndarray, cells: np.ndarray,
                goals: np.ndarray, dist_rows: np.ndarray | None = None) -> int:
         """One step: shortest paths for the agents among ``rows`` whose goal changed, then at
         most ``budget`` searches of the running pass; returns how many goals changed."""
         start = time.perf_counter()
-        self.clock += 1
+        if not self._managed:   # used alone: every call is a step
+            self.clock += 1
         rows = np.asarray(rows, dtype=np.int64)
         goals = np.asarray(goals, dtype=np.int64)
         drows = np.asarray(dist_rows if dist_rows is not None else rows, dtype=np.int64)
@@ -220,8 +230,10 @@ class RollingGuidePaths(GuidePaths):
             self._stalled[who] = 0
             self.released[who] = False
             self.planned += int(changed.size)
-        self.searches += self.rolling.refine(self.budget, rows, drows, np.asarray(cells),
-                                             goals, table)
+        if self._refined_at != self.clock:   # one budget a step, however many calls
+            self._refined_at = self.clock
+            self.searches += self.rolling.refine(self.budget, rows, drows, np.asarray(cells),
+                                                 goals, table)
         self.last_plan_s = time.perf_counter() - start
         return int(changed.size)
 
@@ -345,6 +357,8 @@ class GuidePIBTPolicy(PIBTPolicy):
             self.guide = self._new_guide()
         # an agent still waiting for its distance row (PIBTPolicy's fill budget: the zero row)
         # is planned at the first step that has its row
+        if isinstance(self.guide, RollingGuidePaths):
+            self.guide.begin_step()
         ready = np.flatnonzero(dist_rows != getattr(dist, "zero_row", -1))
         self.guide.update(neighbors, dist, rows[ready], cells[ready], goals[ready],
                           dist_rows=dist_rows[ready])

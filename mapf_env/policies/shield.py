@@ -211,15 +211,21 @@ class ShieldedPolicy:
             self._fresh[r] = False
 
     def prepare(self, env: Any) -> None:
-        """Per-episode setup that no decision depends on, run by :meth:`reset`: the distance
-        rows of the agents' current goals (and the scorer's own, when it has ``prepare``).
-        The moves are the same as without it (the first step fills only what is missing)."""
+        """Per-episode setup that no decision depends on, run by :meth:`reset` (after the
+        env's reset): the distance rows of the agents' current goals, the scorer's own (its
+        ``prepare(env)``, or the rows of its ``observer(env)``, a
+        :class:`~mapf_env.envs.dense.DenseObserver`), and with ``guide_budget`` the guide
+        planner's memory. The moves are the same as without it (the first step fills only
+        what is missing)."""
         instance = current_instance(env)
         if instance is None:
             return
         prepare = getattr(self.scorer, "prepare", None)
+        observer = getattr(self.scorer, "observer", None)
         if callable(prepare):
             prepare(env)
+        elif callable(observer):   # LearnedPolicy: its dense observer's distance rows
+            observer(env).distances(env.unwrapped.goals)
         if self._grid is None or instance.grid is not self._grid:
             self._setup(env, instance.grid)
         agents = instance_agents(env, instance)
@@ -280,6 +286,8 @@ class ShieldedPolicy:
         rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
         cells = instance.starts
         self._refresh(rows, instance.goals, cells)
+        if isinstance(self.guide_paths, RollingGuidePaths):
+            self.guide_paths.begin_step()   # the scorer may update the guide first
         scores = np.array(self.scorer.action_scores(
             env, {a: observations.get(a) for a in agents}), dtype=np.float64)
         t1 = time.perf_counter()
