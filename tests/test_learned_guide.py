@@ -207,3 +207,26 @@ def test_tiny_ship_model_run_writes_a_card_both_specs_load(tmp_path, monkeypatch
     assert make_policy(f"learned:model={out}:shield=none").rule == "yield"
     with pytest.raises(DatasetError):
         ship_model.training_instances("warehouse:2-2-4-1-1", 4, 1, seed=1999)
+
+
+def test_prepare_fills_the_distance_rows_and_changes_no_move(data_dir):
+    """``prepare(env)`` (called by a shield at reset) fills the window's distance rows; the
+    moves are the same with and without it."""
+    runs = []
+    for prepare in (False, True):
+        env = parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-random-1",
+                           num_agents=20, max_cycles=6, observations=False)
+        env.reset(seed=2)
+        policy = GuideModelShield(_guide_model(4, radius=4))
+        policy.reset(env, seed=2)
+        if prepare:
+            policy.scorer.prepare(env)
+            observer = policy.scorer._observer
+            assert observer is not None and (observer._goals == env.unwrapped.goals).all()
+        moves = []
+        while env.agents:
+            actions = policy.act(env, {a: None for a in env.agents})
+            moves.append(sorted(actions.items()))
+            env.step(actions)
+        runs.append(moves)
+    assert runs[0] == runs[1]

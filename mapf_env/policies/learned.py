@@ -206,6 +206,11 @@ class LearnedPolicy:
         self._rng = np.random.default_rng(chosen)
         self.observer(env).reset()
 
+    def prepare(self, env: Any) -> None:
+        """Fill the dense window's distance rows for the env's current goals (per-episode
+        setup that depends on no decision; no move changes)."""
+        self.observer(env).distances(env.unwrapped.goals)
+
     def windows(self, env: Any, agents: list[str]) -> np.ndarray:
         """The dense windows ``(B, C, S, S)`` of ``agents`` in the env's current state."""
         base = env.unwrapped

@@ -91,6 +91,19 @@ class GuideModelScores:
     def reset(self, env: Any, seed: int | None = None) -> None:
         self._observer = None
 
+    def observer(self, env: Any) -> DenseObserver:
+        """The dense observer of ``env``'s grid (made on first use, kept for the episode)."""
+        grid = env.unwrapped.grid
+        if self._observer is None or self._observer.grid is not grid:
+            self._observer = DenseObserver(grid, self.scorer.radius,
+                                           self.scorer.channels[:-len(GUIDE_CHANNELS)])
+        return self._observer
+
+    def prepare(self, env: Any) -> None:
+        """Fill the dense window's distance rows for the env's current goals (per-episode
+        setup that depends on no decision; no move changes)."""
+        self.observer(env).distances(env.unwrapped.goals)
+
     def action_scores(self, env: Any, observations: dict[str, Any]) -> np.ndarray:
         """``(B, 5)`` scores of the agents in ``observations``, ``-inf`` on blocked moves."""
         from mapf_env.policies.guide_imitation import observe_features
@@ -100,9 +113,7 @@ class GuideModelScores:
             raise MapfEnvError("expected GuideModelScores inside a GuideModelShield")
         base = env.unwrapped
         grid = base.grid
-        if self._observer is None or self._observer.grid is not grid:
-            self._observer = DenseObserver(grid, self.scorer.radius,
-                                           self.scorer.channels[:-len(GUIDE_CHANNELS)])
+        observer = self.observer(env)
         agents = list(observations)
         env_rows = np.fromiter((base.agent_index(a) for a in agents), dtype=np.int64,
                                count=len(agents))
@@ -116,7 +127,7 @@ class GuideModelScores:
         priorities = shield._priorities[rows].copy()
         update_priorities(priorities, cells == goals)
         ahead = _ReleasedAhead(guide, rows, shield._dist[rows, cells])
-        x = observe_features(self._observer, env, agents, ahead, rows, cells, priorities)
+        x = observe_features(observer, env, agents, ahead, rows, cells, priorities)
         scores = self.scorer.scores(x).astype(np.float64)
         blocked = neighbors[cells] < 0
         blocked[:, 0] = False

@@ -63,8 +63,8 @@ WAREHOUSE_CELLS: tuple[tuple[str, tuple[int, ...]], ...] = (
 #: The card's shield entry (the guided PIBT shield of ``learned``; session 5's shipped values).
 SHIELD: dict[str, Any] = dict(GUIDE_SHIELD_DEFAULTS)
 #: The card's unshielded entry (``learned:shield=none``).
-UNSHIELDED: dict[str, Any] = {"rule": "yield", "deterministic": True, "guide_release": 16,
-                              "guide_margin": 10}
+UNSHIELDED: dict[str, Any] = {"rule": "yield", "deterministic": False, "temperature": 1.0,
+                              "guide_release": 16, "guide_margin": 10}
 
 
 def training_instances(spec: str, num_agents: int, episodes: int, seed: int) -> list[Any]:
@@ -110,7 +110,7 @@ def _record_all(args: argparse.Namespace, log: Any, *, learner: MLPScorer | None
 
 
 def _warehouse_validation(model: MLPScorer, n: int, seeds: list[int], max_cycles: int,
-                          rule: str) -> dict[str, float]:
+                          rule: str, deterministic: bool) -> dict[str, float]:
     """Unshielded success on generated even scenarios of warehouse-10-20-10-2-1, seeds 900+."""
     import mapf_env
     from mapf_env.evaluation import run_episode
@@ -129,15 +129,17 @@ def _warehouse_validation(model: MLPScorer, n: int, seeds: list[int], max_cycles
         original = env.reset
         env.reset = lambda seed=None, options=None, _i=inst, _o=original: _o(  # type: ignore
             seed=seed, options={"instance": _i})
-        pol = GuideImitationPolicy(model, rule=rule, seed=s)
+        pol = GuideImitationPolicy(model, rule=rule, deterministic=deterministic, seed=s)
         wins.append(bool(run_episode(env, pol, seed=s).success))
         env.close()
     return {"success": float(np.mean(wins)), "episodes": len(seeds)}
 
 
 def validate_round(model: MLPScorer, pogema_seeds: int, warehouse_seeds: int,
-                   rule: str = UNSHIELDED["rule"]) -> dict[str, Any]:
-    """The unshielded student on validation draws only: POGEMA 128 agents, draw seeds
+                   rule: str = UNSHIELDED["rule"],
+                   deterministic: bool = UNSHIELDED["deterministic"]) -> dict[str, Any]:
+    """The unshielded student (the card's execution: ``rule``, sampled moves unless
+    ``deterministic``; seeded with the draw) on validation draws only: POGEMA 128 agents, draw seeds
     ``1000..1000+pogema_seeds-1`` (raw marking), and warehouse N = 100, generated even
     scenarios with seeds ``900..`` (512 steps). ``score``: the POGEMA CSR plus the warehouse
     success (what rounds are selected by)."""
@@ -146,10 +148,10 @@ def validate_round(model: MLPScorer, pogema_seeds: int, warehouse_seeds: int,
     out: dict[str, Any] = {}
     if pogema_seeds > 0:
         out["pogema_128"] = validate(model, [128], list(range(1000, 1000 + pogema_seeds)),
-                                     rule=rule)[128]
+                                     rule=rule, deterministic=deterministic)[128]
     if warehouse_seeds > 0:
         out["warehouse_100"] = _warehouse_validation(
-            model, 100, list(range(900, 900 + warehouse_seeds)), 512, rule)
+            model, 100, list(range(900, 900 + warehouse_seeds)), 512, rule, deterministic)
     out["score"] = (out.get("pogema_128", {}).get("csr", 0.0)
                     + out.get("warehouse_100", {}).get("success", 0.0))
     return out
@@ -169,14 +171,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument("--sample-rate", type=float, default=0.5)
     p.add_argument("--warehouse-sample-rate", type=float, default=0.25)
     p.add_argument("--epochs", type=int, default=6)
-    p.add_argument("--fit-budget", type=float, default=900.0, help="seconds of the first fit")
+    p.add_argument("--fit-budget", type=float, default=100_000.0,
+                   help="seconds of the first fit at most (refits: half); the default never "
+                        "cuts an epoch, so the model does not depend on the machine's load")
     p.add_argument("--hidden", default="256,128")
     p.add_argument("--dagger-rounds", type=int, default=3)
     p.add_argument("--dagger-episodes", type=int, default=12, help="POGEMA, per count and round")
     p.add_argument("--dagger-warehouse-episodes", type=int, default=1)
-    p.add_argument("--validate-pogema", type=int, default=64,
+    p.add_argument("--validate-pogema", type=int, default=128,
                    help="POGEMA validation draws 1000.. at 128 agents after each fit")
-    p.add_argument("--validate-warehouse", type=int, default=3,
+    p.add_argument("--validate-warehouse", type=int, default=4,
                    help="warehouse N=100 validation seeds 900.. after each fit")
     p.add_argument("--device", default="auto", help="torch device; auto: cuda when available")
     p.add_argument("--threads", type=int, default=1)
