@@ -171,3 +171,14 @@ def test_lifelong_goals_are_replanned_within_the_budget(budget, data_dir):
         assert not any(infos[a]["collisions"] for a in infos)
         reached += int((env.unwrapped.goals != goals).sum())
     assert reached > 30
+
+
+def test_guide_budget_specs():
+    assert make_policy("pibt:guide=true:guide_budget=8").guide_budget == 8
+    assert make_policy("pibt:guide=true").guide_budget == 0
+    assert make_policy("learned:guide_budget=8").guide_budget == 8
+    assert make_policy("learned").guide_budget == 0
+    for bad in ("pibt:guide_budget=8", "pibt:guide=true:shield=none:guide_budget=8",
+                "learned:shield=none:guide_budget=4", "learned:guide_budget=-1"):
+        with pytest.raises(MapfEnvError):
+            make_policy(bad)

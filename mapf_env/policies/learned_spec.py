@@ -28,7 +28,7 @@ __all__ = ["LEARNED_OPTIONS", "make_learned"]
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
                    "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
                    "revisit", "guide", "guide_weight", "guide_margin",
-                   "guide_release", "rule", "jitter")
+                   "guide_release", "guide_budget", "rule", "jitter")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None,
@@ -42,8 +42,9 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     ``heuristic_weight`` and ``fallback_after`` (the shield's distance term and stall
     fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
     default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding),
-    ``guide``, ``guide_weight``, ``guide_margin`` and ``guide_release`` (the shield's guide paths,
-    :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry, else off). With
+    ``guide``, ``guide_weight``, ``guide_margin``, ``guide_release`` and ``guide_budget`` (the
+    shield's guide paths, :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry,
+    else off; ``guide_budget`` 0: all paths planned at the first step). With
     ``shield=none``, ``guide=true`` gives the unshielded guide-path follower
     (:mod:`mapf_env.policies.guide_follow`; options ``rule`` (default ``yield``), ``jitter``,
     ``guide_margin``, ``guide_release`` (default 16)) with the model moving the agents that have
@@ -60,9 +61,10 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     if lacam_only and shield != "lacam":
         raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
     unshielded = shield in ("none", "false")
-    guide_only = sorted({"guide", "guide_weight", "guide_margin", "guide_release"}
-                        & set(options))
-    if guide_only and not (shield == "pibt" or (unshielded and "guide_weight" not in options)):
+    guide_only = sorted({"guide", "guide_weight", "guide_margin", "guide_release",
+                         "guide_budget"} & set(options))
+    if guide_only and not (shield == "pibt" or (unshielded and "guide_weight" not in options
+                                                and "guide_budget" not in options)):
         raise MapfEnvError(f"expected options {guide_only} only with learned:shield=pibt "
                            f"(or guide, guide_margin, guide_release with shield=none)")
     shield_only = sorted({"swap", "heuristic_weight", "fallback_after", "team_fallback_after"}
@@ -124,11 +126,12 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     guide_weight = float(options.get("guide_weight", shipped.get("guide_weight", "inf")))
     margin = int(options.get("guide_margin", shipped.get("guide_margin", 10)))
     release = int(options.get("guide_release", shipped.get("guide_release", 0)))
+    guide_budget = int(options.get("guide_budget", shipped.get("guide_budget", 0)))
     swap = bool(options.get("swap", True))
     return ShieldedPolicy(policy, swap=swap, heuristic_weight=float(weight),
                           fallback_after=int(fallback), team_fallback_after=int(team),
                           guide=guide, guide_weight=guide_weight, guide_margin=margin,
-                          guide_release=release,
+                          guide_release=release, guide_budget=guide_budget,
                           name=name if swap else "learned:swap=false")
 
 
@@ -172,7 +175,8 @@ def _guide_model(scorer: MLPScorer, card: dict[str, Any], options: dict[str, Any
                 f":{k}={options[k]}" for k in ("rule", "deterministic", "temperature",
                                                "guide_release", "guide_margin") if k in options))
     allowed = {"shield", "model", "swap", "heuristic_weight", "fallback_after",
-               "team_fallback_after", "guide", "guide_weight", "guide_margin", "guide_release"}
+               "team_fallback_after", "guide", "guide_weight", "guide_margin", "guide_release",
+               "guide_budget"}
     extra = sorted(set(options) - allowed)
     if extra:
         raise MapfEnvError(f"expected options of learned (shield=pibt) with a guide-imitation "
@@ -188,6 +192,6 @@ def _guide_model(scorer: MLPScorer, card: dict[str, Any], options: dict[str, Any
         fallback_after=int(value("fallback_after")),
         team_fallback_after=int(value("team_fallback_after")),
         guide_weight=float(value("guide_weight")), guide_margin=int(value("guide_margin")),
-        guide_release=int(value("guide_release")),
+        guide_release=int(value("guide_release")), guide_budget=int(value("guide_budget")),
         name="learned" + "".join(f":{k}={options[k]}" for k in sorted(options)
                                  if k not in ("shield", "model")))
