@@ -105,10 +105,10 @@ def _settled(dist, drow, cell, clock, flat, lo, n, t0, retired, agent, count, id
 def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search, flat, offsets,
             lengths, t0, retired, count, idsum, goal_time, closed_parent, closed_g, used, heap,
             load, node_v, node_g, node_parent, buf, node_c, coll, deeper_first, weight,
-            max_expand):
+            stats):
     """Give each ``agents[k]`` a new path from ``starts[k]`` at ``clock``: Scatter's search
     when ``search`` (else its shortest path); ``coll[k]``: the new path's collisions, -1 where
-    the search was skipped (:func:`_settled`)."""
+    the search was skipped (:func:`_settled`); ``stats[0]`` counts the cells expanded."""
     horizon = count.shape[0]
     base = clock % horizon
     for k in range(agents.shape[0]):
@@ -128,7 +128,7 @@ def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search
             n = _search(neighbors, dist, drows[k], starts[k], goals[k], bound, count, idsum,
                         goal_time, closed_parent, closed_g, used, heap, load, node_v, node_g,
                         node_parent, buf, deeper_first, weight, node_c, base, clock,
-                        max_expand)
+                        stats)
         else:
             n = _shortest(neighbors, dist, drows[k], starts[k], bound + 1, buf)
         if n > 0:
@@ -171,14 +171,12 @@ class RollingScatter:
         min_gain: a new pass starts only after a pass that lowered the total by this fraction.
         deeper_first, collision_weight: the search's order, as
             :class:`~mapf_env.planners.scatter.Scatter`'s (defaults: lacam3's).
-        max_expand: a search that expanded this many cells without reaching the goal gives up
-            (the agent keeps its path; 0: no cap).
     """
 
     def __init__(self, neighbors: np.ndarray, num_agents: int, horizon: int, *,
                  margin: int = 10, rng: np.random.Generator, max_passes: int = 10,
                  min_gain: float = 0.05, deeper_first: bool = False,
-                 collision_weight: int = 0, max_expand: int = 0) -> None:
+                 collision_weight: int = 0) -> None:
         n = int(num_agents)
         cells = neighbors.shape[0]
         self.neighbors = neighbors
@@ -189,7 +187,6 @@ class RollingScatter:
         self.min_gain = float(min_gain)
         self.deeper_first = bool(deeper_first)
         self.collision_weight = np.int64(collision_weight)
-        self.max_expand = np.int64(max_expand)
         self.offsets = np.arange(n + 1, dtype=np.int64) * self.horizon
         self.flat = np.zeros(n * self.horizon, dtype=np.int32)
         self.lengths = np.zeros(n, dtype=np.int64)
@@ -206,14 +203,18 @@ class RollingScatter:
         self._closed_parent = np.full(cells, -1, dtype=np.int32)
         self._closed_g = np.full(cells, -1, dtype=np.int64)
         self._used = np.empty(cells, dtype=np.int32)
-        cap = 4 * cells + 8
-        self._heap = np.empty(cap, dtype=np.int64)
-        self._load = np.empty(cap, dtype=np.int32)
-        self._node_v = np.empty(cap, dtype=np.int32)
-        self._node_g = np.empty(cap, dtype=np.int64)
-        self._node_parent = np.empty(cap, dtype=np.int32)
-        self._node_c = np.empty(cap, dtype=np.int64)
+        cap = 4 * cells + 8   # the search's scratch, touched now as well (zeros)
+        self._heap = np.zeros(cap, dtype=np.int64)
+        self._load = np.zeros(cap, dtype=np.int32)
+        self._node_v = np.zeros(cap, dtype=np.int32)
+        self._node_g = np.zeros(cap, dtype=np.int64)
+        self._node_parent = np.zeros(cap, dtype=np.int32)
+        self._node_c = np.zeros(cap, dtype=np.int64)
+        for scratch in (self._heap, self._load, self._node_v, self._node_g, self._node_parent,
+                        self._node_c, self.flat):
+            scratch.fill(0)
         self._buf = np.empty(self.horizon + 1, dtype=np.int32)
+        self._stats = np.zeros(1, dtype=np.int64)   # cells expanded so far
         self.passes = 0          # refinement passes started
         self.searches = 0        # searches run so far
         self.totals: list[int] = []   # collision total per pass
@@ -232,7 +233,7 @@ class RollingScatter:
                 self.retired, self.count, self.idsum, self.goal_time, self._closed_parent,
                 self._closed_g, self._used, self._heap, self._load, self._node_v, self._node_g,
                 self._node_parent, self._buf, self._node_c, coll, self.deeper_first,
-                self.collision_weight, self.max_expand)
+                self.collision_weight, self._stats)
         return coll
 
     def advance(self, clock: int) -> None:
@@ -303,6 +304,11 @@ class RollingScatter:
             done += int((coll >= 0).sum())
         self.searches += done
         return done
+
+    @property
+    def expanded(self) -> int:
+        """Cells expanded by all searches so far."""
+        return int(self._stats[0])
 
     def next_cells(self, agents: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """``(B,)`` int64: the next cell of each agent's path from ``cells``, -1 where none."""

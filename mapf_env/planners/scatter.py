@@ -137,11 +137,11 @@ def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign, first, base, clo
 @nb.njit(cache=True, nogil=True)
 def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, closed_parent,
             closed_g, used, heap, load, node_v, node_g, node_parent, out, deeper_first, weight,
-            node_c, base, clock, max_expand):
+            node_c, base, clock, stats):
     """Best-first search of the module docstring from ``start`` at absolute time ``clock``
     (column ``base`` of the table), distances ``dist[drow]``; writes the path into ``out`` and
-    returns its length in cells (0 when no path within the bound, or when ``max_expand > 0``
-    cells were expanded without reaching the goal)."""
+    returns its length in cells (0 when no path within the bound); ``stats[0]`` counts the
+    cells expanded."""
     size = 0
     pool = 0
     node_v[0] = start
@@ -165,8 +165,6 @@ def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, 
         nused += 1
         if v == goal:
             found = v
-            break
-        if max_expand > 0 and nused >= max_expand:
             break
         g = node_g[node]
         coll = node_c[node]
@@ -200,13 +198,14 @@ def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, 
             v = closed_parent[v]
     for k in range(nused):
         closed_g[used[k]] = -1
+    stats[0] += nused
     return length
 
 
 @nb.njit(cache=True, nogil=True)
 def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, flat, offsets,
           lengths, count, idsum, goal_time, closed_parent, closed_g, used, heap, load, node_v,
-          node_g, node_parent, buf, deeper_first, weight, node_c):
+          node_g, node_parent, buf, deeper_first, weight, node_c, stats):
     """Replan agents ``order[lo_agent:hi_agent]``; returns the change of the collision total."""
     delta = 0
     for k in range(lo_agent, hi_agent):
@@ -218,7 +217,7 @@ def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, fla
         bound = dist[i, starts[i]] + margin
         n = _search(neighbors, dist, i, starts[i], goals[i], bound, count, idsum, goal_time,
                     closed_parent, closed_g, used, heap, load, node_v, node_g, node_parent, buf,
-                    deeper_first, weight, node_c, 0, 0, 0)
+                    deeper_first, weight, node_c, 0, 0, stats)
         if n > 0:
             for t in range(n):
                 flat[lo + t] = buf[t]
@@ -312,6 +311,7 @@ class Scatter:
         node_c = np.empty(cap, dtype=np.int64)
         weight = np.int64(collision_weight)
         buf = np.empty(horizon + 1, dtype=np.int32)
+        stats = np.zeros(1, dtype=np.int64)   # cells expanded (self.expanded)
         total = 0
         best = None
         self.passes = 0
@@ -329,7 +329,7 @@ class Scatter:
                 total += _pass(neighbors, dist, starts64, goals64, order, lo, min(n, lo + chunk),
                                margin, self.flat, self.offsets, self.lengths, count, idsum,
                                goal_time, closed_parent, closed_g, used, heap, load, node_v,
-                               node_g, node_parent, buf, deeper_first, weight, node_c)
+                               node_g, node_parent, buf, deeper_first, weight, node_c, stats)
             self.passes += 1
             if expired:
                 break
@@ -364,6 +364,7 @@ class Scatter:
         elif kept is not None:
             best = max(total, 0)
         self.collisions = int(max(total, 0) if best is None else best)
+        self.expanded = int(stats[0])
         size = 1
         while size < 2 * max(1, int(self.lengths.sum())):
             size *= 2
