@@ -142,3 +142,12 @@ def test_sampled_student_is_seeded_and_never_walks_into_walls(tmp_path):
         runs.append(moves)
     assert runs[0] == runs[1]
     assert runs[0] != runs[2]
+
+
+def test_validation_seeds_outside_1000_1127_are_refused(capsys):
+    from mapf_env.rl.guide_imitation import main
+
+    with pytest.raises(SystemExit):
+        main(["--out", "x.npz", "--validate-seeds", "0-127", "--dataset", "missing.npz",
+              "--agents", "8", "--episodes", "0"])
+    assert "1000-1127" in capsys.readouterr().err

@@ -177,6 +177,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--record-only", action="store_true")
     p.add_argument("--threads", type=int, default=1)
     args = p.parse_args(argv)
+    lo, _, hi = args.validate_seeds.partition("-")
+    vseeds = list(range(int(lo), int(hi or lo) + 1))
+    if not vseeds or vseeds[0] < 1000 or vseeds[-1] > 1127:
+        p.error(f"expected validation seeds inside 1000-1127, found {args.validate_seeds}")
     torch.set_num_threads(int(args.threads))
     torch.manual_seed(args.seed)
     counts = [int(c) for c in args.agents.split(",")]
@@ -201,10 +205,6 @@ def main(argv: list[str] | None = None) -> int:
                log=log)
     scorer = net.export(radius, channels)
     checks = [int(c) for c in args.validate_agents.split(",") if c]
-    lo, _, hi = args.validate_seeds.partition("-")
-    vseeds = list(range(int(lo), int(hi or lo) + 1))
-    if not vseeds or vseeds[0] < 1000 or vseeds[-1] > 1127:
-        p.error(f"expected validation seeds inside 1000-1127, found {args.validate_seeds}")
 
     def check(tag: str, model: Any) -> dict[int, dict[str, float]]:
         if not checks:
