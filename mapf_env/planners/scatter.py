@@ -22,7 +22,7 @@ avoid one (LaCAM uses w = 12 with margin 30; docs/planners.md has the measuremen
 ``keep_best=True`` the paths of the best full pass (fewest collisions, then shortest) are kept,
 not the last pass's, passes go on while they beat that best by ``min_gain``, and once a pass is
 collision-free they go on while they shorten the paths. Collisions are counted against a
-``(cells, horizon)`` table of occupant counts (an edge swap is recognised when the two cells hold
+``(horizon, cells)`` table of occupant counts (an edge swap is recognised when the two cells hold
 one agent each and it is the same one). The result is only guidance: correctness never depends
 on it.
 """
@@ -80,48 +80,68 @@ def _heap_pop(heap, load, size):
 
 
 @nb.njit(cache=True, nogil=True)
-def _collisions(count, idsum, goal_time, src, dst, t):
-    """Collisions of moving ``src -> dst`` between ``t`` and ``t + 1`` against the table."""
-    horizon = count.shape[1]
+def _slot(base, t, horizon):
+    """Column of relative time ``t`` in a table whose column ``base`` holds time 0 (a ring:
+    the rolling planner's table, :mod:`mapf_env.planners.rolling_scatter`; ``base`` = 0 here)."""
+    s = base + t
+    return s - horizon if s >= horizon else s
+
+
+@nb.njit(cache=True, nogil=True)
+def _collisions(count, idsum, goal_time, src, dst, t, base, clock):
+    """Collisions of moving ``src -> dst`` between ``t`` and ``t + 1`` against the table
+    (``t`` relative to the search's start at absolute time ``clock``, held in column ``base``;
+    ``goal_time`` holds absolute arrival times)."""
+    horizon = count.shape[0]
     c = 0
     if t + 1 < horizon:
-        c += count[dst, t + 1]
-        if (count[src, t + 1] == 1 and count[dst, t] == 1
-                and idsum[src, t + 1] == idsum[dst, t]):
+        nxt = _slot(base, t + 1, horizon)
+        now = _slot(base, t, horizon)
+        c += count[nxt, dst]
+        if (count[nxt, src] == 1 and count[now, dst] == 1
+                and idsum[nxt, src] == idsum[now, dst]):
             c += 1
-    if goal_time[dst] >= 0 and t + 1 > goal_time[dst]:
+    if goal_time[dst] >= 0 and clock + t + 1 > goal_time[dst]:
         c += 1
     return c
 
 
 @nb.njit(cache=True, nogil=True)
-def _path_collisions(count, idsum, goal_time, flat, lo, hi):
-    """Collisions of the path ``flat[lo:hi]`` against the table (the path itself not in it)."""
+def _path_collisions(count, idsum, goal_time, flat, lo, hi, base, clock):
+    """Collisions of the path ``flat[lo:hi]`` (starting at ``clock``, column ``base``) against
+    the table (the path itself not in it)."""
+    horizon = count.shape[0]
     c = 0
     for t in range(hi - lo - 1):
-        c += _collisions(count, idsum, goal_time, flat[lo + t], flat[lo + t + 1], t)
+        c += _collisions(count, idsum, goal_time, flat[lo + t], flat[lo + t + 1], t, base, clock)
     last = hi - lo - 1
     goal = flat[hi - 1]
-    for t in range(last + 1, count.shape[1]):
-        c += count[goal, t]
+    for t in range(last + 1, horizon):
+        c += count[_slot(base, t, horizon), goal]
     return c
 
 
 @nb.njit(cache=True, nogil=True)
-def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign):
-    for t in range(hi - lo):
+def _enroll(count, idsum, goal_time, flat, lo, hi, agent, sign, first, base, clock):
+    """Add (``sign`` 1) or remove (-1) the path ``flat[lo:hi]`` from its ``first`` cell on; it
+    starts at absolute time ``clock``, held in column ``base``."""
+    horizon = count.shape[0]
+    for t in range(first, min(hi - lo, horizon)):
         v = flat[lo + t]
-        count[v, t] += sign
-        idsum[v, t] += sign * (agent + 1)
-    goal_time[flat[hi - 1]] = (hi - lo - 1) if sign > 0 else -1
+        s = _slot(base, t, horizon)
+        count[s, v] += sign
+        idsum[s, v] += sign * (agent + 1)
+    goal_time[flat[hi - 1]] = (clock + hi - lo - 1) if sign > 0 else -1
 
 
 @nb.njit(cache=True, nogil=True)
-def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time, closed_parent,
+def _search(neighbors, dist, drow, start, goal, bound, count, idsum, goal_time, closed_parent,
             closed_g, used, heap, load, node_v, node_g, node_parent, out, deeper_first, weight,
-            node_c):
-    """Best-first search of the module docstring; writes the path into ``out`` and returns its
-    length in cells (0 when no path within the bound)."""
+            node_c, base, clock, max_expand):
+    """Best-first search of the module docstring from ``start`` at absolute time ``clock``
+    (column ``base`` of the table), distances ``dist[drow]``; writes the path into ``out`` and
+    returns its length in cells (0 when no path within the bound, or when ``max_expand > 0``
+    cells were expanded without reaching the goal)."""
     size = 0
     pool = 0
     node_v[0] = start
@@ -129,7 +149,7 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
     node_parent[0] = -1
     node_c[0] = 0
     pool = 1
-    first = np.int64(dist[agent, start])
+    first = np.int64(dist[drow, start])
     size = _heap_push(heap, load, size, ((first << _SHIFT_C) if weight > 0 else
                                          (first << _SHIFT_F)) | _LOW, 0)
     nused = 0
@@ -146,16 +166,18 @@ def _search(neighbors, dist, agent, start, goal, bound, count, idsum, goal_time,
         if v == goal:
             found = v
             break
+        if max_expand > 0 and nused >= max_expand:
+            break
         g = node_g[node]
         coll = node_c[node]
         for a in range(1, neighbors.shape[1]):
             u = neighbors[v, a]
             if u < 0 or u == start or closed_g[u] >= 0:
                 continue
-            d = dist[agent, u]
+            d = np.int64(dist[drow, u])
             if d + g + 1 > bound or pool >= node_v.shape[0] or size >= heap.shape[0]:
                 continue
-            c = coll + _collisions(count, idsum, goal_time, v, u, g)
+            c = coll + _collisions(count, idsum, goal_time, v, u, g, base, clock)
             node_v[pool] = u
             node_g[pool] = g + 1
             node_parent[pool] = v
@@ -191,19 +213,19 @@ def _pass(neighbors, dist, starts, goals, order, lo_agent, hi_agent, margin, fla
         i = order[k]
         lo = offsets[i]
         if lengths[i] > 0:
-            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1)
-            delta -= _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i])
+            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1, 0, 0, 0)
+            delta -= _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i], 0, 0)
         bound = dist[i, starts[i]] + margin
         n = _search(neighbors, dist, i, starts[i], goals[i], bound, count, idsum, goal_time,
                     closed_parent, closed_g, used, heap, load, node_v, node_g, node_parent, buf,
-                    deeper_first, weight, node_c)
+                    deeper_first, weight, node_c, 0, 0, 0)
         if n > 0:
             for t in range(n):
                 flat[lo + t] = buf[t]
             lengths[i] = n
         if lengths[i] > 0:
-            delta += _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i])
-            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, 1)
+            delta += _path_collisions(count, idsum, goal_time, flat, lo, lo + lengths[i], 0, 0)
+            _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, 1, 0, 0, 0)
     return delta
 
 
@@ -275,8 +297,8 @@ class Scatter:
         horizon = int(shortest.max(initial=0)) + margin + 2
         # compact occupancy tables: at most n agents share a (cell, time), and their id sum
         # stays below n * (n + 1) / 2 (4,000 agents on 55,760 cells x 490 steps: 164 MB, not 328)
-        count = np.zeros((num_cells, horizon), dtype=np.uint16 if n < 2**16 else np.int32)
-        idsum = np.zeros((num_cells, horizon), dtype=np.int32 if n < 2**15 else np.int64)
+        count = np.zeros((horizon, num_cells), dtype=np.uint16 if n < 2**16 else np.int32)
+        idsum = np.zeros((horizon, num_cells), dtype=np.int32 if n < 2**15 else np.int64)
         goal_time = np.full(num_cells, -1, dtype=np.int64)
         closed_parent = np.full(num_cells, -1, dtype=np.int32)
         closed_g = np.full(num_cells, -1, dtype=np.int64)
