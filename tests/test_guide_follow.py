@@ -138,7 +138,9 @@ def test_follower_specs():
     assert type(pol.off_path).__name__ == "LearnedPolicy"
     assert pol.name == "learned:shield=none:guide=true:jitter=0.2"
     assert type(make_policy("learned:shield=none:guide=false")).__name__ == "LearnedPolicy"
-    for bad in ("pibt:guide=true:shield=none:rule=maybe", "learned:shield=none:rule=yield",
+    # the bundled guide-imitation model takes a rule unshielded (tests/test_learned_guide.py)
+    assert make_policy("learned:shield=none:rule=yield").rule == "yield"
+    for bad in ("pibt:guide=true:shield=none:rule=maybe",
                 "learned:shield=none:guide=true:guide_weight=2", "learned:jitter=0.2",
                 "learned:shield=lacam:guide=true", "pibt:guide=true:shield=lacam",
                 "pibt:guide=true:rule=yield", "pibt:shield=none",

@@ -19,6 +19,7 @@ from mapf_env.policies import make_policy
 from mapf_env.policies.learned import (
     LearnedPolicy,
     MLPScorer,
+    bundled_dense_path,
     bundled_model_path,
     card_path,
 )
@@ -114,7 +115,7 @@ def test_factory_specs(tmp_path):
 def test_unshielded_policy_runs_and_is_seeded(data_dir):
     from mapf_env.evaluation import run_episode
 
-    path = bundled_model_path()
+    path = bundled_dense_path()
     records = []
     for _ in range(2):
         env = parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1",
@@ -134,15 +135,17 @@ def test_bundled_model_loads_with_numpy_only_and_matches_card():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True)
     assert out.stdout.strip() == "learned"
-    card = json.loads(card_path(path).read_text())
-    scorer = MLPScorer.load(path)
-    assert card["model"]["parameters"] == scorer.num_parameters
-    assert card["model"]["radius"] == scorer.radius
-    assert tuple(card["model"]["channels"]) == scorer.channels
-    assert card["model"]["sha256"] == hashlib.sha256(path.read_bytes()).hexdigest()
-    for key in ("command", "seed", "commit", "data", "results"):
-        assert key in card
-    assert path.stat().st_size <= 5 * 2**20
+    for model in (path, bundled_dense_path()):   # the shipped model and the dense one
+        card = json.loads(card_path(model).read_text())
+        scorer = MLPScorer.load(model)
+        assert card["model"]["parameters"] == scorer.num_parameters
+        assert card["model"]["radius"] == scorer.radius
+        assert tuple(card["model"]["channels"]) == scorer.channels
+        assert card["model"]["file"] == model.name
+        assert card["model"]["sha256"] == hashlib.sha256(model.read_bytes()).hexdigest()
+        for key in ("command", "seed", "commit", "data", "results"):
+            assert key in card
+        assert model.stat().st_size <= 5 * 2**20
 
 
 def test_tiny_training_run_lowers_the_loss():
@@ -171,7 +174,7 @@ def test_continued_training_starts_from_the_saved_weights(tmp_path):
     from mapf_env.errors import DatasetError
     from mapf_env.rl.dense_imitation import ScorerNet, parse_cells, run_pipeline
 
-    scorer = MLPScorer.load(bundled_model_path())
+    scorer = MLPScorer.load(bundled_dense_path())
     twin = ScorerNet.from_scorer(scorer).export(scorer.radius, scorer.channels)
     x = np.random.default_rng(0).random((3, len(scorer.channels), 9, 9)).astype(np.float32)
     np.testing.assert_allclose(twin.scores(x), scorer.scores(x), rtol=1e-5, atol=1e-5)

@@ -14,13 +14,13 @@ from mapf_env.planners import validate_solution
 from mapf_env.planners.lacam import LaCAM
 from mapf_env.planners.pibt import greedy_preferences
 from mapf_env.policies import make_policy
-from mapf_env.policies.learned import MLPScorer, bundled_model_path
+from mapf_env.policies.learned import MLPScorer, bundled_dense_path
 from mapf_env.policies.learned_lacam import LearnedPreferences
 
 
 @pytest.fixture(scope="module")
 def scorer() -> MLPScorer:
-    return MLPScorer.load(bundled_model_path())
+    return MLPScorer.load(bundled_dense_path())
 
 
 def _same(a, b) -> None:

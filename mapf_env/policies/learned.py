@@ -17,8 +17,14 @@ any env of this package whatever its ``obs_radius``. It exposes
   ``softmax(scores / temperature)`` (default; seeded from ``reset``'s seed) or the argmax
   (``deterministic=True``, which deadlocks, see docs/rl.md).
 
-The bundled model (:func:`bundled_model_path`) is package data; ``make_policy("learned")``
-wraps it in the shield, ``make_policy("learned:shield=none")`` does not.
+The bundled model (:func:`bundled_model_path`, ``learned-guide``) is package data: a
+guide-imitation model (dense channels + :data:`GUIDE_CHANNELS`); ``make_policy("learned")``
+runs it in the guided shield (:mod:`mapf_env.policies.learned_guide`),
+``make_policy("learned:shield=none")`` without one
+(:class:`~mapf_env.policies.guide_imitation.GuideImitationPolicy`). The dense-only model
+(:func:`bundled_dense_path`, ``learned-dense``, this module's :class:`LearnedPolicy`) stays
+bundled for the variants that read dense windows only (``learned:shield=lacam``,
+``learned:shield=none:guide=true``).
 """
 
 from __future__ import annotations
@@ -39,7 +45,7 @@ from mapf_env.policies.base import instance_agents
 
 MODEL_FORMAT = 1
 #: The shipped model that ``learned`` and ``learned:shield=none`` run (``mapf_env/data/models``).
-BUNDLED_MODEL = "learned-dense"
+BUNDLED_MODEL = "learned-guide"
 #: The shipped dense-only model (8 dense channels): what the variants that need a dense model
 #: run by default (``learned:shield=lacam``, ``learned:shield=none:guide=true``).
 BUNDLED_DENSE_MODEL = "learned-dense"
@@ -253,8 +259,9 @@ class LearnedPolicy:
 
 
 def load_learned(path: str | Path | None = None, **options: Any) -> LearnedPolicy:
-    """The unshielded :class:`LearnedPolicy` of the model at ``path`` (default: bundled)."""
-    return LearnedPolicy(MLPScorer.load(path or bundled_model_path()), **options)
+    """The unshielded :class:`LearnedPolicy` of the dense model at ``path`` (default: the
+    bundled dense model, :func:`bundled_dense_path`)."""
+    return LearnedPolicy(MLPScorer.load(path or bundled_dense_path()), **options)
 
 
 def env_agents(env: Any) -> list[str]:

@@ -73,9 +73,10 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
         raise MapfEnvError(f"expected options {shield_only} only with a shield "
                            f"(learned:shield=pibt or lacam)")
     explicit = options.get("model")
-    # the LaCAM hook and the guide follower read dense windows only: by default they run the
-    # shipped dense model (the same file as the shipped model while that one is dense)
-    dense_only = shield == "lacam" or (unshielded and options.get("guide") is True)
+    # the LaCAM hook, the guide follower and the shield without guide paths (guide=false)
+    # read dense windows only: by default they run the bundled dense model
+    dense_only = shield == "lacam" or options.get("guide") is False or (
+        unshielded and options.get("guide") is True)
     path = Path(explicit) if explicit else (bundled_dense_path() if dense_only
                                             else bundled_model_path())
     scorer = MLPScorer.load(path)
@@ -85,7 +86,8 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     if is_guide_model(scorer):
         if dense_only:
             raise MapfEnvError(f"{path}: expected a dense model (8 dense channels) for "
-                               f"learned:shield=lacam and learned:shield=none:guide=true, "
+                               f"learned:shield=lacam, learned:guide=false and "
+                               f"learned:shield=none:guide=true, "
                                f"found a guide-imitation model (channels {list(GUIDE_CHANNELS)})")
         return _guide_model(scorer, card, options, unshielded, seed)
     follow_only = sorted({"rule", "jitter"} & set(options))

@@ -26,18 +26,24 @@ def parent_entry(path: str | Path) -> dict[str, Any]:
 
 def ship(model: str | Path, results: dict[str, Any] | None = None,
          dest: str | Path | None = None) -> Path:
-    """Copy a trained model and its card to the bundled location (default
-    ``mapf_env/data/models/learned-dense.npz``), adding the file's sha256 and ``results``."""
+    """Copy a trained model and its card to the bundled location, adding the file's sha256 and
+    ``results``. Default ``dest``: the bundled file of the model's kind (the card's ``kind``):
+    ``guide-imitation`` -> the shipped model (:func:`~mapf_env.policies.learned.bundled_model_path`,
+    what ``learned`` runs), else the dense model
+    (:func:`~mapf_env.policies.learned.bundled_dense_path`)."""
     import hashlib
     import shutil
 
-    from mapf_env.policies.learned import bundled_model_path, card_path
+    from mapf_env.policies.learned import bundled_dense_path, bundled_model_path, card_path
 
     src = Path(model)
-    dest = Path(dest) if dest is not None else bundled_model_path()
+    card = json.loads(card_path(src).read_text())
+    if dest is None:
+        dest = bundled_model_path() if card.get("kind") == "guide-imitation" \
+            else bundled_dense_path()
+    dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     shutil.copyfile(src, dest)
-    card = json.loads(card_path(src).read_text())
     card["model"]["file"] = dest.name
     card["model"]["sha256"] = hashlib.sha256(dest.read_bytes()).hexdigest()
     if results is not None:
