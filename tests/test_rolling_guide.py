@@ -36,7 +36,11 @@ def test_first_update_gives_shortest_paths_then_spends_the_budget():
     guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
     rows = np.arange(4)
     assert guide.update(grid.neighbors, dist, rows, cells, goals) == 4
-    assert guide.searches == 1 and guide.rolling is not None and guide.rolling.passes == 1
+    assert guide.searches == 0 and guide.rolling is not None and guide.rolling.passes == 1
+    for i in range(4):   # the first step: shortest paths only
+        assert len(_walk(guide, grid.neighbors, i, int(cells[i]))) == dist[i, cells[i]] + 1
+    guide.update(grid.neighbors, dist, rows, cells, goals)
+    assert guide.searches == 1
     for i in range(4):
         path = _walk(guide, grid.neighbors, i, int(cells[i]))
         assert path[0] == cells[i] and path[-1] == goals[i] and len(set(path)) == len(path)
@@ -75,11 +79,14 @@ def test_the_ring_table_holds_only_the_future():
 
 
 def test_rolling_guide_on_the_ring_goes_round():
-    """Step 0: both agents take the top row head-on; the first search sends one of them the
-    long way round (it sees the other's path), and the episode ends as with Scatter's paths."""
+    """Step 0: both agents step onto the top row head-on (shortest paths, no search); the
+    search at step 1 sends one of them back and the long way round (it sees the other's path):
+    12 moves and 6, where Scatter's paths at the start take 10 and 6 (test_guide)."""
     inst = _ring_swap()
     trail, soc = _run(GuidePIBTPolicy(seed=0, guide_budget=1), inst)
-    assert soc == 16 and len(trail) == 11
+    assert soc == 18 and len(trail) == 13
+    walked = [int(t[0]) for t in trail]
+    assert walked[:3] == [int(inst.starts[0]), int(inst.starts[0]) + 1, int(inst.starts[0])]
 
 
 def test_budget_moves_are_deterministic_and_conflict_free(data_dir):
@@ -143,14 +150,11 @@ def test_one_budget_per_step_however_many_updates():
     dist = grid.distance_matrix(goals)
     rows = np.arange(4)
     guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
-    guide.begin_step()
-    for _ in range(3):
-        guide.update(grid.neighbors, dist, rows, cells, goals)
-    assert guide.searches == 1 and guide.clock == 0
-    guide.begin_step()
-    guide.update(grid.neighbors, dist, rows, cells, goals)
-    guide.update(grid.neighbors, dist, rows, cells, goals)
-    assert guide.searches == 2 and guide.clock == 1
+    for step in range(3):
+        guide.begin_step()
+        for _ in range(3):
+            guide.update(grid.neighbors, dist, rows, cells, goals)
+        assert guide.searches == step and guide.clock == step   # none at the first step
 
 
 @pytest.mark.parametrize("budget", [0, 4])

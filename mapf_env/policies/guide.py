@@ -35,8 +35,9 @@ Rules (pinned by ``tests/test_guide.py``):
 
 * **Amortized planning** (``guide_budget = K >= 1``; default 0: off, all of the above):
   :class:`RollingGuidePaths`. An agent whose goal changes (all agents at the first step) gets
-  its shortest path at once (a walk down its distance row), and Scatter's passes then run at
-  most ``K`` agent searches per step, each from the agent's current cell at the current step,
+  its shortest path at once (a walk down its distance row; at the first step that is all
+  the step plans), and from the next step Scatter's passes run at most ``K`` agent searches
+  per step, each from the agent's current cell at the current step,
   against the other agents' paths where they are then
   (:class:`~mapf_env.planners.rolling_scatter.RollingScatter`). The number of searches, never
   the clock, bounds a step, so the moves do not depend on the machine. The guide move and the
@@ -223,6 +224,8 @@ class RollingGuidePaths(GuidePaths):
         changed = np.flatnonzero(self.goals[rows] != goals)
         if changed.size:
             who = rows[changed]
+            if self.rolling.passes == 0:   # the first step walks every path and searches none
+                self._refined_at = self.clock
             self.rolling.start(who, drows[changed], np.asarray(cells)[changed],
                                goals[changed], table)
             self.goals[who] = goals[changed]
