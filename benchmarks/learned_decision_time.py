@@ -89,8 +89,8 @@ def main() -> int:
                    help="comma-separated specs (default: --learned, --pibt)")
     args = p.parse_args()
     specs = args.policies.split(",") if args.policies else [args.learned, args.pibt]
-    print("| N | policy | setup ms | first step ms | max ms | p90 ms | median ms | CPU p90 / max "
-          "ms | of which scores / shield (median ms) | steps | PBS call s |")
+    print("| N | policy | setup ms | first step ms | max ms | p90 ms | median ms | CPU first / p90 "
+          "/ max ms | of which scores / shield (median ms) | steps | PBS call s |")
     print("|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|")
     for n in (int(x) for x in args.agents.split(",")):
         rows = [(spec, episode(spec, n, args.steps)) for spec in specs]
@@ -106,7 +106,7 @@ def main() -> int:
                      if np.isfinite(r["scores"]).any() else "-")
             print(f"| {n} | {spec} | {1e3 * r['setup']:.1f} | {w[0]:.1f} | {w.max():.1f} | "
                   f"{np.percentile(w, 90):.2f} | {np.median(w):.2f} | "
-                  f"{np.percentile(c, 90):.2f} / {c.max():.1f} | {split} | "
+                  f"{c[0]:.1f} / {np.percentile(c, 90):.2f} / {c.max():.1f} | {split} | "
                   f"{len(w)}{'' if r['solved'] else ' (unsolved)'} | {pbs} |", flush=True)
     return 0
 
