@@ -186,3 +186,21 @@ def test_guide_budget_specs():
                 "learned:shield=none:guide_budget=4", "learned:guide_budget=-1"):
         with pytest.raises(MapfEnvError):
             make_policy(bad)
+
+
+def test_an_unreachable_goal_gets_no_path_and_no_huge_table():
+    """A goal walled off from the agent (the shield allows it): the ring stays sized by the
+    reachable agents, the cut-off agent has no guide move, the others are planned."""
+    passable = np.ones((3, 5), dtype=bool)
+    passable[:, 2] = False   # two halves
+    grid = GridMap.from_passable(passable)
+    goals = np.array([4, 10])   # agent 0 starts left, its goal is right
+    cells = np.array([0, 11])
+    dist = grid.distance_matrix(goals)
+    guide = RollingGuidePaths(2, grid.num_cells, budget=2, seed=0)
+    rows = np.arange(2)
+    for _ in range(3):
+        guide.update(grid.neighbors, dist, rows, cells, goals)
+    assert guide.rolling is not None and guide.rolling.horizon == 1 + 2 * guide.margin + 2
+    assert guide.moves(grid.neighbors, rows[:1], cells[:1])[0] == -1
+    assert _walk(guide, grid.neighbors, 1, 11) == [11, 10]

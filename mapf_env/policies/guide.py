@@ -247,7 +247,8 @@ class RollingGuidePaths(GuidePaths):
         reset, or the first :meth:`update` does). The ring holds the longest path: shortest
         + margin from the start cells, and another margin for agents pushed farther before
         they are replanned."""
-        longest = int(np.asarray(table[drows, cells], dtype=np.int64).max(initial=0))
+        d = np.asarray(table[drows, cells], dtype=np.int64)
+        longest = int(d[d < self.num_cells].max(initial=0))   # unreachable: no path anyway
         self.rolling = RollingScatter(neighbors, self.goals.shape[0],
                                       longest + 2 * self.margin + 2, margin=self.margin,
                                       rng=self.rng, max_passes=self.max_passes,
