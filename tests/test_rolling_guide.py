@@ -204,3 +204,28 @@ def test_an_unreachable_goal_gets_no_path_and_no_huge_table():
     assert guide.rolling is not None and guide.rolling.horizon == 1 + 2 * guide.margin + 2
     assert guide.moves(grid.neighbors, rows[:1], cells[:1])[0] == -1
     assert _walk(guide, grid.neighbors, 1, 11) == [11, 10]
+
+
+def test_guide_cells_stops_starting_searches_once_the_step_expanded_enough():
+    """guide_cells = C: no search starts in a step once it expanded C cells per agent; a
+    running search is not cut, so with C = 1 every step runs exactly one search."""
+    grid = _open()
+    goals = np.array([5, 30, 35, 0])
+    cells = np.array([30, 5, 0, 35])
+    dist = grid.distance_matrix(goals)
+    rows = np.arange(4)
+    guide = RollingGuidePaths(4, grid.num_cells, cells=1, seed=0)
+    guide.update(grid.neighbors, dist, rows, cells, goals)   # the first step: no search
+    assert guide.searches == 0
+    for step in range(1, 4):
+        guide.update(grid.neighbors, dist, rows, cells, goals)
+        assert guide.searches == step
+    assert guide.rolling.expanded > 4 * 3   # each search passed the step's budget of 4
+    wide = RollingGuidePaths(4, grid.num_cells, cells=10_000, seed=0)
+    wide.update(grid.neighbors, dist, rows, cells, goals)
+    wide.update(grid.neighbors, dist, rows, cells, goals)
+    assert wide.searches == 4   # the whole pass in one step
+    assert make_policy("pibt:guide=true:guide_cells=50").guide_cells == 50
+    assert make_policy("learned:guide_cells=50").guide_cells == 50
+    with pytest.raises(MapfEnvError):
+        make_policy("learned:guide_cells=-1")

@@ -105,10 +105,12 @@ def _settled(dist, drow, cell, clock, flat, lo, n, t0, retired, agent, count, id
 def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search, flat, offsets,
             lengths, t0, retired, count, idsum, goal_time, closed_parent, closed_g, used, heap,
             load, node_v, node_g, node_parent, buf, node_c, coll, deeper_first, weight,
-            stats):
+            stats, stop_at):
     """Give each ``agents[k]`` a new path from ``starts[k]`` at ``clock``: Scatter's search
     when ``search`` (else its shortest path); ``coll[k]``: the new path's collisions, -1 where
-    the search was skipped (:func:`_settled`); ``stats[0]`` counts the cells expanded."""
+    the search was skipped (:func:`_settled`); ``stats[0]`` counts the cells expanded. With
+    ``stop_at > 0`` no search starts once ``stats[0] >= stop_at``; returns how many agents
+    were handled."""
     horizon = count.shape[0]
     base = clock % horizon
     for k in range(agents.shape[0]):
@@ -120,6 +122,8 @@ def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search
                                                     idsum, goal_time):
             coll[k] = -1   # no search: its rest is shortest and collision-free
             continue
+        if search and stop_at > 0 and stats[0] >= stop_at:
+            return k
         if lengths[i] > 0:   # the remaining part of the old path leaves the table
             _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, -1, retired[i],
                     t0[i] % horizon, t0[i])
@@ -143,6 +147,7 @@ def _replan(neighbors, dist, agents, drows, starts, goals, margin, clock, search
                                            clock)
             _enroll(count, idsum, goal_time, flat, lo, lo + lengths[i], i, 1, retired[i],
                     t0[i] % horizon, t0[i])
+    return agents.shape[0]
 
 
 @nb.njit(cache=True, nogil=True)
@@ -225,16 +230,17 @@ class RollingScatter:
         self._clock = 0
 
     def _run(self, agents: np.ndarray, drows: np.ndarray, starts: np.ndarray,
-             goals: np.ndarray, dist: np.ndarray, search: bool) -> np.ndarray:
+             goals: np.ndarray, dist: np.ndarray, search: bool,
+             stop_at: int = 0) -> tuple[np.ndarray, int]:
         coll = np.zeros(agents.shape[0], dtype=np.int64)
-        _replan(self.neighbors, dist, agents.astype(np.int64), drows.astype(np.int64),
+        handled = _replan(self.neighbors, dist, agents.astype(np.int64), drows.astype(np.int64),
                 starts.astype(np.int64), goals.astype(np.int64), np.int64(self.margin),
                 np.int64(self._clock), search, self.flat, self.offsets, self.lengths, self.t0,
                 self.retired, self.count, self.idsum, self.goal_time, self._closed_parent,
                 self._closed_g, self._used, self._heap, self._load, self._node_v, self._node_g,
                 self._node_parent, self._buf, self._node_c, coll, self.deeper_first,
-                self.collision_weight, self._stats)
-        return coll
+                self.collision_weight, self._stats, np.int64(stop_at))
+        return coll[:handled], int(handled)
 
     def advance(self, clock: int) -> None:
         """Move the table to step ``clock`` (non-decreasing): past cells leave the ring."""
@@ -279,13 +285,16 @@ class RollingScatter:
             self._pos = 0
 
     def refine(self, budget: int, rows: np.ndarray, drows: np.ndarray, cells: np.ndarray,
-               goals: np.ndarray, dist: np.ndarray) -> int:
+               goals: np.ndarray, dist: np.ndarray, expansions: int = 0) -> int:
         """Run at most ``budget`` searches of the running pass for the agents among ``rows``
-        (at ``cells``, distance rows ``dist[drows]``); returns how many ran."""
+        (at ``cells``, distance rows ``dist[drows]``), and with ``expansions > 0`` start none
+        once this call expanded that many cells (a running search is not cut, so the last one
+        may pass it); returns how many searches ran."""
         where = np.full(self.lengths.shape[0], -1, dtype=np.int64)
         where[np.asarray(rows, dtype=np.int64)] = np.arange(len(rows))
         done = 0
-        while done < budget:
+        stop_at = int(self._stats[0]) + int(expansions) if expansions > 0 else 0
+        while done < budget and not (stop_at and self._stats[0] >= stop_at):
             if self._pos >= self._queue.size:
                 if self._queue.size == 0 and not self._pending:
                     break
@@ -293,13 +302,15 @@ class RollingScatter:
                 if self._queue.size == 0:
                     break
                 continue
-            take = self._queue[self._pos:self._pos + budget - done]
-            self._pos += take.size
+            take = self._queue[self._pos:self._pos + min(budget - done, 1 << 20)]
             k = where[take]
-            take, k = take[k >= 0], k[k >= 0]   # agents not on the map now wait for the next
-            if take.size == 0:
+            valid = np.flatnonzero(k >= 0)   # agents not on the map now wait for the next
+            if valid.size == 0:
+                self._pos += take.size
                 continue
-            coll = self._run(take, drows[k], cells[k], goals[k], dist, True)
+            coll, handled = self._run(take[valid], drows[k[valid]], cells[k[valid]],
+                                      goals[k[valid]], dist, True, stop_at)
+            self._pos += take.size if handled == valid.size else int(valid[handled])
             self._running += int(coll[coll > 0].sum())
             done += int((coll >= 0).sum())
         self.searches += done

@@ -10,7 +10,8 @@
   every step); ``"pibt:lanes=2"`` -> :class:`~mapf_env.policies.lanes.LanePIBTPolicy` (one-way
   corridor costs); ``"pibt:guide=true"`` (options ``guide_margin``, default 10, and
   ``guide_release``, default 0: never, ``guide_budget``, default 0: all paths planned at the
-  first step, ``K``: shortest paths, then at most K searches a step) ->
+  first step, ``K``: shortest paths, then at most K searches a step, ``guide_cells``: none
+  started once a step expanded that many cells per agent) ->
   :class:`~mapf_env.policies.guide.GuidePIBTPolicy` (lacam3's guide paths, preferred first); ``lanes``, ``guide`` and ``fill_budget`` exclude
   each other; ``"pibt:guide=true:shield=none"`` (options ``rule``, ``jitter``;
   ``guide_release`` default 16) -> :class:`~mapf_env.policies.guide_follow.GuideFollowerPolicy`,
@@ -18,8 +19,8 @@
 * ``"learned"`` -> the bundled learned model run through the collision shield with guide paths
   (:func:`mapf_env.policies.learned_spec.make_learned`; options ``shield=none``, ``swap``,
   ``heuristic_weight``, ``fallback_after``, ``team_fallback_after``, ``guide``,
-  ``guide_weight``, ``guide_margin``, ``guide_release``, ``guide_budget`` (defaults from the
-  model card),
+  ``guide_weight``, ``guide_margin``, ``guide_release``, ``guide_budget``, ``guide_cells``
+  (defaults from the model card),
   ``model``: a dense or a guide-imitation model, :mod:`mapf_env.policies.learned_guide`;
   ``temperature``, ``deterministic``); ``"learned:shield=lacam"`` plans with LaCAM
   whose PIBT calls rank moves by the model (:mod:`mapf_env.policies.learned_lacam`);
@@ -91,7 +92,7 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
 
         unknown = sorted(set(options) | set(planner_options))
         known = ("swap", "fill_budget", "lanes", "guide", "guide_margin", "guide_release",
-                 "guide_budget", "shield", "rule", "jitter")
+                 "guide_budget", "guide_cells", "shield", "rule", "jitter")
         unknown = [k for k in unknown if k not in known]
         if unknown:
             raise MapfEnvError(f"expected options of policy 'pibt' among {sorted(known)}, "
@@ -111,9 +112,9 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             if shield == "none":
                 from mapf_env.policies.guide_follow import GuideFollowerPolicy
 
-                if "guide_budget" in merged:
-                    raise MapfEnvError("expected guide_budget only with pibt:guide=true "
-                                       "(shield=pibt)")
+                if {"guide_budget", "guide_cells"} & set(merged):
+                    raise MapfEnvError("expected guide_budget and guide_cells only with "
+                                       "pibt:guide=true (shield=pibt)")
                 if "swap" in merged:  # no PIBT step runs, so there is nothing to swap
                     raise MapfEnvError("expected no 'swap' with pibt:guide=true:shield=none "
                                        "(the follower runs no PIBT step)")
@@ -129,10 +130,11 @@ def make_policy(spec: str, *, replan: str = "every_step", time_limit: float = 60
             return GuidePIBTPolicy(swap=bool(merged.get("swap", True)), seed=seed,
                                    name=str(spec), margin=int(merged.get("guide_margin", 10)),
                                    release_after=int(merged.get("guide_release", 0)),
-                                   guide_budget=int(merged.get("guide_budget", 0)))
+                                   guide_budget=int(merged.get("guide_budget", 0)),
+                                   guide_cells=int(merged.get("guide_cells", 0)))
         if merged.get("guide", False) is not False or {
-                "guide_margin", "guide_release", "guide_budget", "shield", "rule",
-                "jitter"} & set(merged):
+                "guide_margin", "guide_release", "guide_budget", "guide_cells", "shield",
+                "rule", "jitter"} & set(merged):
             raise MapfEnvError(f"expected pibt:guide=true with guide_margin, guide_release, "
                                f"guide_budget, shield, rule or jitter, found {spec!r}")
         if "lanes" in merged:

@@ -181,15 +181,18 @@ class RollingGuidePaths(GuidePaths):
     Every :meth:`update` call is one step of the episode (the policies call it once per step).
     """
 
-    def __init__(self, num_rows: int, num_cells: int, *, budget: int, margin: int = 10,
+    def __init__(self, num_rows: int, num_cells: int, *, budget: int = 0, cells: int = 0,
+                 margin: int = 10,
                  max_passes: int = 10, seed: int | None = None, release_after: int = 0,
                  deeper_first: bool = False) -> None:
         super().__init__(num_rows, num_cells, margin=margin, max_passes=max_passes, seed=seed,
                          release_after=release_after)
-        if isinstance(budget, bool) or int(budget) < 1:
-            raise MapfEnvError(f"expected a guide budget >= 1 searches per step, found "
-                               f"{budget!r}")
+        _check_budget(budget, cells)
+        if int(budget) == 0 and int(cells) == 0:
+            raise MapfEnvError("expected guide_budget >= 1 or guide_cells >= 1 for rolling "
+                               "guide paths")
         self.budget = int(budget)
+        self.cells = int(cells)
         self.deeper_first = bool(deeper_first)
         self.clock = -1
         self._managed = False
@@ -235,8 +238,9 @@ class RollingGuidePaths(GuidePaths):
             self.planned += int(changed.size)
         if self._refined_at != self.clock:   # one budget a step, however many calls
             self._refined_at = self.clock
-            self.searches += self.rolling.refine(self.budget, rows, drows, np.asarray(cells),
-                                                 goals, table)
+            self.searches += self.rolling.refine(
+                self.budget if self.budget > 0 else rows.size, rows, drows, np.asarray(cells),
+                goals, table, expansions=self.cells * int(rows.size))
         self.last_plan_s = time.perf_counter() - start
         return int(changed.size)
 
@@ -260,17 +264,25 @@ class RollingGuidePaths(GuidePaths):
         return self.rolling.next_cells(rows, cells)
 
 
-def make_guide_paths(num_rows: int, num_cells: int, *, budget: int = 0, margin: int = 10,
+def _check_budget(budget: Any, cells: Any) -> None:
+    for name, value in (("guide_budget", budget), ("guide_cells", cells)):
+        if isinstance(value, bool) or int(value) < 0:
+            raise MapfEnvError(f"expected {name} >= 0, found {value!r}")
+
+
+def make_guide_paths(num_rows: int, num_cells: int, *, budget: int = 0, cells: int = 0,
+                     margin: int = 10,
                      seed: int | None = None, release_after: int = 0,
                      deeper_first: bool = False) -> GuidePaths:
-    """:class:`GuidePaths` (``budget`` 0: every path planned in the step its goal changes) or
-    :class:`RollingGuidePaths` (``budget`` K >= 1 searches per step)."""
-    if isinstance(budget, bool) or int(budget) < 0:
-        raise MapfEnvError(f"expected guide_budget >= 0, found {budget!r}")
-    if int(budget) == 0:
+    """:class:`GuidePaths` (``budget`` and ``cells`` 0: every path planned in the step its goal
+    changes) or :class:`RollingGuidePaths` (at most ``budget`` searches per step, and with
+    ``cells`` no search started once the step expanded ``cells`` per agent on the map)."""
+    _check_budget(budget, cells)
+    if int(budget) == 0 and int(cells) == 0:
         return GuidePaths(num_rows, num_cells, margin=margin, seed=seed,
                           release_after=release_after)
-    return RollingGuidePaths(num_rows, num_cells, budget=int(budget), margin=margin, seed=seed,
+    return RollingGuidePaths(num_rows, num_cells, budget=int(budget), cells=int(cells),
+                             margin=margin, seed=seed,
                              release_after=release_after, deeper_first=deeper_first)
 
 
@@ -319,11 +331,13 @@ class GuidePIBTPolicy(PIBTPolicy):
     of LaCAM's first PIBT rollout run one step at a time."""
 
     def __init__(self, *, swap: bool = True, seed: int | None = None, name: str | None = None,
-                 margin: int = 10, release_after: int = 0, guide_budget: int = 0) -> None:
+                 margin: int = 10, release_after: int = 0, guide_budget: int = 0,
+                 guide_cells: int = 0) -> None:
         super().__init__(swap=swap, seed=seed, name=name or "pibt:guide=true")
         self.margin = int(margin)
         self.guide_budget = int(guide_budget)
-        make_guide_paths(1, 1, budget=self.guide_budget)   # checks the budget now
+        self.guide_cells = int(guide_cells)
+        _check_budget(guide_budget, guide_cells)
         self.release_after = int(release_after)
         self._guide_seed = seed
         self.guide: GuidePaths | None = None
@@ -335,7 +349,8 @@ class GuidePIBTPolicy(PIBTPolicy):
 
     def _new_guide(self) -> GuidePaths:
         return make_guide_paths(len(self._agents), self._grid.neighbors.shape[0],
-                                budget=self.guide_budget, margin=self.margin,
+                                budget=self.guide_budget, cells=self.guide_cells,
+                                margin=self.margin,
                                 seed=self._guide_seed, release_after=self.release_after)
 
     def prepare(self, env: Any) -> None:
@@ -343,7 +358,8 @@ class GuidePIBTPolicy(PIBTPolicy):
         memory (:meth:`RollingGuidePaths.reserve`; no path is planned here)."""
         super().prepare(env)
         instance = current_instance(env)
-        if self.guide_budget <= 0 or instance is None or self._dist is None:
+        if (self.guide_budget <= 0 and self.guide_cells <= 0) or instance is None \
+                or self._dist is None:
             return
         _, _, rows = self._live(env)
         slots = self._dist.agent_row[rows]

@@ -43,7 +43,7 @@ __all__ = ["GUIDE_SHIELD_DEFAULTS", "GuideModelScores", "GuideModelShield", "is_
 GUIDE_SHIELD_DEFAULTS: dict[str, Any] = {
     "kind": "pibt", "swap": True, "heuristic_weight": 10.0, "fallback_after": 8,
     "team_fallback_after": 4, "guide": True, "guide_weight": "inf", "guide_margin": 10,
-    "guide_release": 16, "guide_budget": 0}
+    "guide_release": 16, "guide_budget": 0, "guide_cells": 0}
 
 
 def is_guide_model(scorer: MLPScorer) -> bool:

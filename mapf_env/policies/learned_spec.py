@@ -28,7 +28,7 @@ __all__ = ["LEARNED_OPTIONS", "make_learned"]
 LEARNED_OPTIONS = ("shield", "swap", "model", "temperature", "deterministic", "heuristic_weight",
                    "fallback_after", "team_fallback_after", "scatter", "polish", "time_limit",
                    "revisit", "guide", "guide_weight", "guide_margin",
-                   "guide_release", "guide_budget", "rule", "jitter")
+                   "guide_release", "guide_budget", "guide_cells", "rule", "jitter")
 
 
 def make_learned(options: dict[str, Any], seed: int | None = None,
@@ -42,7 +42,8 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     ``heuristic_weight`` and ``fallback_after`` (the shield's distance term and stall
     fallback; default: the model card's ``shield`` entry, else 0), ``model`` (a ``.npz`` path;
     default the bundled model), ``temperature`` and ``deterministic`` (unshielded decoding),
-    ``guide``, ``guide_weight``, ``guide_margin``, ``guide_release`` and ``guide_budget`` (the
+    ``guide``, ``guide_weight``, ``guide_margin``, ``guide_release``, ``guide_budget`` and
+    ``guide_cells`` (the
     shield's guide paths, :mod:`mapf_env.policies.guide`; default: the card's ``shield`` entry,
     else off; ``guide_budget`` 0: all paths planned at the first step). With
     ``shield=none``, ``guide=true`` gives the unshielded guide-path follower
@@ -62,9 +63,9 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
         raise MapfEnvError(f"expected options {lacam_only} only with learned:shield=lacam")
     unshielded = shield in ("none", "false")
     guide_only = sorted({"guide", "guide_weight", "guide_margin", "guide_release",
-                         "guide_budget"} & set(options))
-    if guide_only and not (shield == "pibt" or (unshielded and "guide_weight" not in options
-                                                and "guide_budget" not in options)):
+                         "guide_budget", "guide_cells"} & set(options))
+    if guide_only and not (shield == "pibt" or (unshielded and not {
+            "guide_weight", "guide_budget", "guide_cells"} & set(options))):
         raise MapfEnvError(f"expected options {guide_only} only with learned:shield=pibt "
                            f"(or guide, guide_margin, guide_release with shield=none)")
     shield_only = sorted({"swap", "heuristic_weight", "fallback_after", "team_fallback_after"}
@@ -127,11 +128,13 @@ def make_learned(options: dict[str, Any], seed: int | None = None,
     margin = int(options.get("guide_margin", shipped.get("guide_margin", 10)))
     release = int(options.get("guide_release", shipped.get("guide_release", 0)))
     guide_budget = int(options.get("guide_budget", shipped.get("guide_budget", 0)))
+    guide_cells = int(options.get("guide_cells", shipped.get("guide_cells", 0)))
     swap = bool(options.get("swap", True))
     return ShieldedPolicy(policy, swap=swap, heuristic_weight=float(weight),
                           fallback_after=int(fallback), team_fallback_after=int(team),
                           guide=guide, guide_weight=guide_weight, guide_margin=margin,
                           guide_release=release, guide_budget=guide_budget,
+                          guide_cells=guide_cells,
                           name=name if swap else "learned:swap=false")
 
 
@@ -176,7 +179,7 @@ def _guide_model(scorer: MLPScorer, card: dict[str, Any], options: dict[str, Any
                                                "guide_release", "guide_margin") if k in options))
     allowed = {"shield", "model", "swap", "heuristic_weight", "fallback_after",
                "team_fallback_after", "guide", "guide_weight", "guide_margin", "guide_release",
-               "guide_budget"}
+               "guide_budget", "guide_cells"}
     extra = sorted(set(options) - allowed)
     if extra:
         raise MapfEnvError(f"expected options of learned (shield=pibt) with a guide-imitation "
@@ -193,5 +196,6 @@ def _guide_model(scorer: MLPScorer, card: dict[str, Any], options: dict[str, Any
         team_fallback_after=int(value("team_fallback_after")),
         guide_weight=float(value("guide_weight")), guide_margin=int(value("guide_margin")),
         guide_release=int(value("guide_release")), guide_budget=int(value("guide_budget")),
+        guide_cells=int(value("guide_cells")),
         name="learned" + "".join(f":{k}={options[k]}" for k in sorted(options)
                                  if k not in ("shield", "model")))

@@ -123,6 +123,8 @@ class ShieldedPolicy:
         guide_budget: 0 (default): every guide path is planned in the step its goal changes;
             ``K >= 1``: shortest paths at once, then at most ``K`` Scatter searches per step
             refine them (:class:`~mapf_env.policies.guide.RollingGuidePaths`).
+        guide_cells: with ``C >= 1`` (alone or with ``guide_budget``) no search starts in a
+            step once that step expanded ``C`` cells per agent on the map.
         name: label in records; default ``"<scorer name>+shield"``.
     """
 
@@ -130,7 +132,7 @@ class ShieldedPolicy:
                  fallback_after: int = 0, team_fallback_after: int = 0,
                  guide: bool = False, guide_weight: float = float("inf"),
                  guide_margin: int = 10, guide_release: int = 0, guide_budget: int = 0,
-                 name: str | None = None) -> None:
+                 guide_cells: int = 0, name: str | None = None) -> None:
         self.scorer = scorer
         self.swap = bool(swap)
         self.heuristic_weight = float(heuristic_weight)
@@ -141,7 +143,8 @@ class ShieldedPolicy:
         self.guide_margin = int(guide_margin)
         self.guide_release = int(guide_release)
         self.guide_budget = int(guide_budget)
-        make_guide_paths(1, 1, budget=self.guide_budget)   # checks the budget now
+        self.guide_cells = int(guide_cells)
+        make_guide_paths(1, 1, budget=self.guide_budget, cells=self.guide_cells)   # checks
         self.guide_paths: GuidePaths | None = None
         base_name = str(getattr(scorer, "name", "policy"))
         self.name = name or f"{base_name.split(':')[0]}+shield" + ("" if swap else ":swap=false")
@@ -183,6 +186,7 @@ class ShieldedPolicy:
         self._team_best = np.iinfo(np.int64).max
         self._team_stalled = 0
         self.guide_paths = (make_guide_paths(n, grid.num_cells, budget=self.guide_budget,
+                                             cells=self.guide_cells,
                                              margin=self.guide_margin, seed=self._seed,
                                              release_after=self.guide_release)
                             if self.guide else None)
