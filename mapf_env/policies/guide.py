@@ -33,14 +33,17 @@ Rules (pinned by ``tests/test_guide.py``):
   log-probabilities plus ``-w * distance`` (the shield's ranking), the model can then still
   prefer another move when it is confident enough.
 
-* **Amortized planning** (``guide_budget = K >= 1``; default 0: off, all of the above):
+* **Amortized planning** (``guide_budget = K >= 1`` and/or ``guide_cells = C >= 1``; default
+  0: off, all of the above):
   :class:`RollingGuidePaths`. An agent whose goal changes (all agents at the first step) gets
   its shortest path at once (a walk down its distance row; at the first step that is all
   the step plans), and from the next step Scatter's passes run at most ``K`` agent searches
   per step, each from the agent's current cell at the current step,
   against the other agents' paths where they are then
-  (:class:`~mapf_env.planners.rolling_scatter.RollingScatter`). The number of searches, never
-  the clock, bounds a step, so the moves do not depend on the machine. The guide move and the
+  (:class:`~mapf_env.planners.rolling_scatter.RollingScatter`). With ``guide_cells = C``
+  (alone or with ``K``) no search starts in a step once that step's searches expanded ``C``
+  cells per agent on the map (a running search is not cut). Searches and expanded cells, never
+  the clock, bound a step, so the moves do not depend on the machine. The guide move and the
   release are the same rules on these paths.
 
 Guide paths are guidance only: every joint move is still PIBT's, free of conflicts whatever the
@@ -175,8 +178,9 @@ class GuidePaths:
 
 
 class RollingGuidePaths(GuidePaths):
-    """Guide paths refined ``budget`` searches per step (``guide_budget = K > 0``; module
-    docstring "Amortized planning"): the same guide move, release rule and interface as
+    """Guide paths refined ``budget`` searches per step (``guide_budget = K > 0``), or as many
+    as ``cells`` expanded cells per agent allow (``guide_cells``; module docstring "Amortized
+    planning"): the same guide move, release rule and interface as
     :class:`GuidePaths`, planned by :class:`~mapf_env.planners.rolling_scatter.RollingScatter`.
     Every :meth:`update` call is one step of the episode (the policies call it once per step).
     """
