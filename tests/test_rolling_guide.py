@@ -229,3 +229,28 @@ def test_guide_cells_stops_starting_searches_once_the_step_expanded_enough():
     assert make_policy("learned:guide_cells=50").guide_cells == 50
     with pytest.raises(MapfEnvError):
         make_policy("learned:guide_cells=-1")
+
+
+def test_guide_model_shield_with_a_cell_budget(data_dir):
+    """A guide-imitation model in the shield (its scorer updates the guide before the shield
+    in every step): one budget per step, every move executed."""
+    from test_learned_guide import _guide_model
+
+    from mapf_env.policies.learned_guide import GuideModelShield
+
+    env = parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1",
+                       num_agents=40, max_cycles=40, observations=False)
+    pol = GuideModelShield(_guide_model(2, radius=4), guide_cells=20, guide_release=16)
+    env.reset(seed=0)
+    pol.reset(env, seed=0)
+    assert isinstance(pol.guide_paths, RollingGuidePaths)
+    steps = 0
+    while env.agents:
+        before = pol.guide_paths.rolling.expanded
+        act = pol.act(env, {a: None for a in env.agents})
+        spent = pol.guide_paths.rolling.expanded - before
+        assert spent <= 20 * 40 + env.unwrapped.grid.num_cells   # + one search at most
+        _, _, _, _, infos = env.step(act)
+        assert not any(infos[a]["collisions"] for a in infos)
+        steps += 1
+    assert pol.guide_paths.clock == steps - 1 and pol.guide_paths.searches > 0
