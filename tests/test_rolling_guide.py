@@ -36,7 +36,11 @@ def test_first_update_gives_shortest_paths_then_spends_the_budget():
     guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
     rows = np.arange(4)
     assert guide.update(grid.neighbors, dist, rows, cells, goals) == 4
-    assert guide.searches == 1 and guide.rolling is not None and guide.rolling.passes == 1
+    assert guide.searches == 0 and guide.rolling is not None and guide.rolling.passes == 1
+    for i in range(4):   # the first step: shortest paths only
+        assert len(_walk(guide, grid.neighbors, i, int(cells[i]))) == dist[i, cells[i]] + 1
+    guide.update(grid.neighbors, dist, rows, cells, goals)
+    assert guide.searches == 1
     for i in range(4):
         path = _walk(guide, grid.neighbors, i, int(cells[i]))
         assert path[0] == cells[i] and path[-1] == goals[i] and len(set(path)) == len(path)
@@ -75,11 +79,14 @@ def test_the_ring_table_holds_only_the_future():
 
 
 def test_rolling_guide_on_the_ring_goes_round():
-    """Step 0: both agents take the top row head-on; the first search sends one of them the
-    long way round (it sees the other's path), and the episode ends as with Scatter's paths."""
+    """Step 0: both agents step onto the top row head-on (shortest paths, no search); the
+    search at step 1 sends one of them back and the long way round (it sees the other's path):
+    12 moves and 6, where Scatter's paths at the start take 10 and 6 (test_guide)."""
     inst = _ring_swap()
     trail, soc = _run(GuidePIBTPolicy(seed=0, guide_budget=1), inst)
-    assert soc == 16 and len(trail) == 11
+    assert soc == 18 and len(trail) == 13
+    walked = [int(t[0]) for t in trail]
+    assert walked[:3] == [int(inst.starts[0]), int(inst.starts[0]) + 1, int(inst.starts[0])]
 
 
 def test_budget_moves_are_deterministic_and_conflict_free(data_dir):
@@ -143,14 +150,11 @@ def test_one_budget_per_step_however_many_updates():
     dist = grid.distance_matrix(goals)
     rows = np.arange(4)
     guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
-    guide.begin_step()
-    for _ in range(3):
-        guide.update(grid.neighbors, dist, rows, cells, goals)
-    assert guide.searches == 1 and guide.clock == 0
-    guide.begin_step()
-    guide.update(grid.neighbors, dist, rows, cells, goals)
-    guide.update(grid.neighbors, dist, rows, cells, goals)
-    assert guide.searches == 2 and guide.clock == 1
+    for step in range(3):
+        guide.begin_step()
+        for _ in range(3):
+            guide.update(grid.neighbors, dist, rows, cells, goals)
+        assert guide.searches == step and guide.clock == step   # none at the first step
 
 
 @pytest.mark.parametrize("budget", [0, 4])
@@ -182,3 +186,71 @@ def test_guide_budget_specs():
                 "learned:shield=none:guide_budget=4", "learned:guide_budget=-1"):
         with pytest.raises(MapfEnvError):
             make_policy(bad)
+
+
+def test_an_unreachable_goal_gets_no_path_and_no_huge_table():
+    """A goal walled off from the agent (the shield allows it): the ring stays sized by the
+    reachable agents, the cut-off agent has no guide move, the others are planned."""
+    passable = np.ones((3, 5), dtype=bool)
+    passable[:, 2] = False   # two halves
+    grid = GridMap.from_passable(passable)
+    goals = np.array([4, 10])   # agent 0 starts left, its goal is right
+    cells = np.array([0, 11])
+    dist = grid.distance_matrix(goals)
+    guide = RollingGuidePaths(2, grid.num_cells, budget=2, seed=0)
+    rows = np.arange(2)
+    for _ in range(3):
+        guide.update(grid.neighbors, dist, rows, cells, goals)
+    assert guide.rolling is not None and guide.rolling.horizon == 1 + 2 * guide.margin + 2
+    assert guide.moves(grid.neighbors, rows[:1], cells[:1])[0] == -1
+    assert _walk(guide, grid.neighbors, 1, 11) == [11, 10]
+
+
+def test_guide_cells_stops_starting_searches_once_the_step_expanded_enough():
+    """guide_cells = C: no search starts in a step once it expanded C cells per agent; a
+    running search is not cut, so with C = 1 every step runs exactly one search."""
+    grid = _open()
+    goals = np.array([5, 30, 35, 0])
+    cells = np.array([30, 5, 0, 35])
+    dist = grid.distance_matrix(goals)
+    rows = np.arange(4)
+    guide = RollingGuidePaths(4, grid.num_cells, cells=1, seed=0)
+    guide.update(grid.neighbors, dist, rows, cells, goals)   # the first step: no search
+    assert guide.searches == 0
+    for step in range(1, 4):
+        guide.update(grid.neighbors, dist, rows, cells, goals)
+        assert guide.searches == step
+    assert guide.rolling.expanded > 4 * 3   # each search passed the step's budget of 4
+    wide = RollingGuidePaths(4, grid.num_cells, cells=10_000, seed=0)
+    wide.update(grid.neighbors, dist, rows, cells, goals)
+    wide.update(grid.neighbors, dist, rows, cells, goals)
+    assert wide.searches == 4   # the whole pass in one step
+    assert make_policy("pibt:guide=true:guide_cells=50").guide_cells == 50
+    assert make_policy("learned:guide_cells=50").guide_cells == 50
+    with pytest.raises(MapfEnvError):
+        make_policy("learned:guide_cells=-1")
+
+
+def test_guide_model_shield_with_a_cell_budget(data_dir):
+    """A guide-imitation model in the shield (its scorer updates the guide before the shield
+    in every step): one budget per step, every move executed."""
+    from test_learned_guide import _guide_model
+
+    from mapf_env.policies.learned_guide import GuideModelShield
+
+    env = parallel_env("warehouse-10-20-10-2-1", "warehouse-10-20-10-2-1-even-1",
+                       num_agents=40, max_cycles=40, observations=False)
+    pol = GuideModelShield(_guide_model(2, radius=4), guide_cells=20, guide_release=16)
+    env.reset(seed=0)
+    pol.reset(env, seed=0)
+    assert isinstance(pol.guide_paths, RollingGuidePaths)
+    steps = 0
+    while env.agents:
+        before = pol.guide_paths.rolling.expanded
+        act = pol.act(env, {a: None for a in env.agents})
+        spent = pol.guide_paths.rolling.expanded - before
+        assert spent <= 20 * 40 + env.unwrapped.grid.num_cells   # + one search at most
+        _, _, _, _, infos = env.step(act)
+        assert not any(infos[a]["collisions"] for a in infos)
+        steps += 1
+    assert pol.guide_paths.clock == steps - 1 and pol.guide_paths.searches > 0

@@ -33,13 +33,17 @@ Rules (pinned by ``tests/test_guide.py``):
   log-probabilities plus ``-w * distance`` (the shield's ranking), the model can then still
   prefer another move when it is confident enough.
 
-* **Amortized planning** (``guide_budget = K >= 1``; default 0: off, all of the above):
+* **Amortized planning** (``guide_budget = K >= 1`` and/or ``guide_cells = C >= 1``; default
+  0: off, all of the above):
   :class:`RollingGuidePaths`. An agent whose goal changes (all agents at the first step) gets
-  its shortest path at once (a walk down its distance row), and Scatter's passes then run at
-  most ``K`` agent searches per step, each from the agent's current cell at the current step,
+  its shortest path at once (a walk down its distance row; at the first step that is all
+  the step plans), and from the next step Scatter's passes run at most ``K`` agent searches
+  per step, each from the agent's current cell at the current step,
   against the other agents' paths where they are then
-  (:class:`~mapf_env.planners.rolling_scatter.RollingScatter`). The number of searches, never
-  the clock, bounds a step, so the moves do not depend on the machine. The guide move and the
+  (:class:`~mapf_env.planners.rolling_scatter.RollingScatter`). With ``guide_cells = C``
+  (alone or with ``K``) no search starts in a step once that step's searches expanded ``C``
+  cells per agent on the map (a running search is not cut). Searches and expanded cells, never
+  the clock, bound a step, so the moves do not depend on the machine. The guide move and the
   release are the same rules on these paths.
 
 Guide paths are guidance only: every joint move is still PIBT's, free of conflicts whatever the
@@ -174,21 +178,25 @@ class GuidePaths:
 
 
 class RollingGuidePaths(GuidePaths):
-    """Guide paths refined ``budget`` searches per step (``guide_budget = K > 0``; module
-    docstring "Amortized planning"): the same guide move, release rule and interface as
+    """Guide paths refined ``budget`` searches per step (``guide_budget = K > 0``), or as many
+    as ``cells`` expanded cells per agent allow (``guide_cells``; module docstring "Amortized
+    planning"): the same guide move, release rule and interface as
     :class:`GuidePaths`, planned by :class:`~mapf_env.planners.rolling_scatter.RollingScatter`.
     Every :meth:`update` call is one step of the episode (the policies call it once per step).
     """
 
-    def __init__(self, num_rows: int, num_cells: int, *, budget: int, margin: int = 10,
+    def __init__(self, num_rows: int, num_cells: int, *, budget: int = 0, cells: int = 0,
+                 margin: int = 10,
                  max_passes: int = 10, seed: int | None = None, release_after: int = 0,
                  deeper_first: bool = False) -> None:
         super().__init__(num_rows, num_cells, margin=margin, max_passes=max_passes, seed=seed,
                          release_after=release_after)
-        if isinstance(budget, bool) or int(budget) < 1:
-            raise MapfEnvError(f"expected a guide budget >= 1 searches per step, found "
-                               f"{budget!r}")
+        _check_budget(budget, cells)
+        if int(budget) == 0 and int(cells) == 0:
+            raise MapfEnvError("expected guide_budget >= 1 or guide_cells >= 1 for rolling "
+                               "guide paths")
         self.budget = int(budget)
+        self.cells = int(cells)
         self.deeper_first = bool(deeper_first)
         self.clock = -1
         self._managed = False
@@ -223,6 +231,8 @@ class RollingGuidePaths(GuidePaths):
         changed = np.flatnonzero(self.goals[rows] != goals)
         if changed.size:
             who = rows[changed]
+            if self.rolling.passes == 0:   # the first step walks every path and searches none
+                self._refined_at = self.clock
             self.rolling.start(who, drows[changed], np.asarray(cells)[changed],
                                goals[changed], table)
             self.goals[who] = goals[changed]
@@ -232,8 +242,9 @@ class RollingGuidePaths(GuidePaths):
             self.planned += int(changed.size)
         if self._refined_at != self.clock:   # one budget a step, however many calls
             self._refined_at = self.clock
-            self.searches += self.rolling.refine(self.budget, rows, drows, np.asarray(cells),
-                                                 goals, table)
+            self.searches += self.rolling.refine(
+                self.budget if self.budget > 0 else rows.size, rows, drows, np.asarray(cells),
+                goals, table, expansions=self.cells * int(rows.size))
         self.last_plan_s = time.perf_counter() - start
         return int(changed.size)
 
@@ -244,7 +255,8 @@ class RollingGuidePaths(GuidePaths):
         reset, or the first :meth:`update` does). The ring holds the longest path: shortest
         + margin from the start cells, and another margin for agents pushed farther before
         they are replanned."""
-        longest = int(np.asarray(table[drows, cells], dtype=np.int64).max(initial=0))
+        d = np.asarray(table[drows, cells], dtype=np.int64)
+        longest = int(d[d < self.num_cells].max(initial=0))   # unreachable: no path anyway
         self.rolling = RollingScatter(neighbors, self.goals.shape[0],
                                       longest + 2 * self.margin + 2, margin=self.margin,
                                       rng=self.rng, max_passes=self.max_passes,
@@ -256,17 +268,25 @@ class RollingGuidePaths(GuidePaths):
         return self.rolling.next_cells(rows, cells)
 
 
-def make_guide_paths(num_rows: int, num_cells: int, *, budget: int = 0, margin: int = 10,
+def _check_budget(budget: Any, cells: Any) -> None:
+    for name, value in (("guide_budget", budget), ("guide_cells", cells)):
+        if isinstance(value, bool) or int(value) < 0:
+            raise MapfEnvError(f"expected {name} >= 0, found {value!r}")
+
+
+def make_guide_paths(num_rows: int, num_cells: int, *, budget: int = 0, cells: int = 0,
+                     margin: int = 10,
                      seed: int | None = None, release_after: int = 0,
                      deeper_first: bool = False) -> GuidePaths:
-    """:class:`GuidePaths` (``budget`` 0: every path planned in the step its goal changes) or
-    :class:`RollingGuidePaths` (``budget`` K >= 1 searches per step)."""
-    if isinstance(budget, bool) or int(budget) < 0:
-        raise MapfEnvError(f"expected guide_budget >= 0, found {budget!r}")
-    if int(budget) == 0:
+    """:class:`GuidePaths` (``budget`` and ``cells`` 0: every path planned in the step its goal
+    changes) or :class:`RollingGuidePaths` (at most ``budget`` searches per step, and with
+    ``cells`` no search started once the step expanded ``cells`` per agent on the map)."""
+    _check_budget(budget, cells)
+    if int(budget) == 0 and int(cells) == 0:
         return GuidePaths(num_rows, num_cells, margin=margin, seed=seed,
                           release_after=release_after)
-    return RollingGuidePaths(num_rows, num_cells, budget=int(budget), margin=margin, seed=seed,
+    return RollingGuidePaths(num_rows, num_cells, budget=int(budget), cells=int(cells),
+                             margin=margin, seed=seed,
                              release_after=release_after, deeper_first=deeper_first)
 
 
@@ -315,11 +335,13 @@ class GuidePIBTPolicy(PIBTPolicy):
     of LaCAM's first PIBT rollout run one step at a time."""
 
     def __init__(self, *, swap: bool = True, seed: int | None = None, name: str | None = None,
-                 margin: int = 10, release_after: int = 0, guide_budget: int = 0) -> None:
+                 margin: int = 10, release_after: int = 0, guide_budget: int = 0,
+                 guide_cells: int = 0) -> None:
         super().__init__(swap=swap, seed=seed, name=name or "pibt:guide=true")
         self.margin = int(margin)
         self.guide_budget = int(guide_budget)
-        make_guide_paths(1, 1, budget=self.guide_budget)   # checks the budget now
+        self.guide_cells = int(guide_cells)
+        _check_budget(guide_budget, guide_cells)
         self.release_after = int(release_after)
         self._guide_seed = seed
         self.guide: GuidePaths | None = None
@@ -331,7 +353,8 @@ class GuidePIBTPolicy(PIBTPolicy):
 
     def _new_guide(self) -> GuidePaths:
         return make_guide_paths(len(self._agents), self._grid.neighbors.shape[0],
-                                budget=self.guide_budget, margin=self.margin,
+                                budget=self.guide_budget, cells=self.guide_cells,
+                                margin=self.margin,
                                 seed=self._guide_seed, release_after=self.release_after)
 
     def prepare(self, env: Any) -> None:
@@ -339,7 +362,8 @@ class GuidePIBTPolicy(PIBTPolicy):
         memory (:meth:`RollingGuidePaths.reserve`; no path is planned here)."""
         super().prepare(env)
         instance = current_instance(env)
-        if self.guide_budget <= 0 or instance is None or self._dist is None:
+        if (self.guide_budget <= 0 and self.guide_cells <= 0) or instance is None \
+                or self._dist is None:
             return
         _, _, rows = self._live(env)
         slots = self._dist.agent_row[rows]
