@@ -20,7 +20,11 @@ conflict-free joint moves, guide paths followed first. The student is one small 
 default, or a sample); nothing checks the joint move: the env's step rule stops conflicting
 moves. With ``rule="yield"`` the follower's decentralized yield rule
 (:func:`~mapf_env.policies.guide_follow.yield_rule`) adjusts the model's moves instead.
-Measured in docs/rl.md ("A model that imitates the guided shield").
+Sampling (``deterministic=False``, temperature 1; the policy's own seeded generator, one
+independent draw per agent) is what the yield rule needs: with argmax moves the same state
+gives the same moves, and the two-way jams and 2 x 2 rotations it leaves then repeat until the
+episode ends. Measured in docs/rl.md ("A model that imitates the guided shield", session 6:
+POGEMA shared file, 128 agents, 0.992 sampled against 0.91 argmax).
 """
 
 from __future__ import annotations

@@ -17,6 +17,14 @@ runs it, both while it drives DAgger and in validation).
 
     python -m mapf_env.rl.guide_imitation --out runs/guideimit/model.npz \\
         --dataset runs/guideimit/demos.npz --agents 64,96,128,160,192 --episodes 8 --seed 2000
+
+The session-6 candidate (``runs/guideimit3/model-r3.npz``, reproduced bit for bit, 28.5 min on
+this 2-core machine at load 3-4)::
+
+    python -m mapf_env.rl.guide_imitation --out runs/s6/repro/model.npz \\
+        --dataset runs/s6/repro/demos.npz --agents 64,96,128,160,192 --episodes 60 --epochs 6 \\
+        --fit-budget 100000 --dagger-rounds 3 --dagger-episodes 20 --validate-agents 128 \\
+        --validate-seeds 1000-1127 --validate-sample --rule yield --hidden 512,256 --seed 2000
 """
 
 from __future__ import annotations
