@@ -142,6 +142,19 @@ def test_sampled_student_is_seeded_and_never_walks_into_walls(tmp_path):
         runs.append(moves)
     assert runs[0] == runs[1]
     assert runs[0] != runs[2]
+    # sample_after=K: only agents K steps without a new least distance sample; with K past
+    # the episode's length nobody does, so the moves are the argmax's
+    pol = GuideImitationPolicy(MLPScorer.load(path), rule="yield", deterministic=False,
+                               sample_after=1000, seed=3)
+    env = parallel_env(inst.grid, None, num_agents=8, max_cycles=30, observations=False)
+    env.reset(seed=3, options={"instance": inst})
+    pol.reset(env, seed=3)
+    moves = []
+    while env.agents:
+        acts = pol.act(env, {a: None for a in env.agents})
+        moves.append(acts)
+        env.step(acts)
+    assert moves == runs[2]
 
 
 def test_validation_seeds_outside_1000_1127_are_refused(capsys):

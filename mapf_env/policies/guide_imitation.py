@@ -102,6 +102,9 @@ class GuideImitationPolicy(GuidePIBTPolicy):
         radius: the window radius without a scorer.
         deterministic: argmax (default) instead of a sample of ``softmax(scores / temperature)``.
         rule: ``"none"`` (the model's moves as they are) or ``"yield"``.
+        sample_after: with ``deterministic=False``, 0 (default): every agent samples every
+            step; K > 0: only agents that have gone K steps without a new minimum distance to
+            their goal sample, the others take the argmax (an experiment, docs/rl.md).
         release_after, margin: the guide paths' release and margin (the teacher's: 16, 10).
         seed: guide-order and sampling seed; None takes the episode's.
     """
@@ -109,7 +112,7 @@ class GuideImitationPolicy(GuidePIBTPolicy):
     def __init__(self, scorer: MLPScorer | None, *, deterministic: bool = True,
                  temperature: float = 1.0, rule: str = "none", release_after: int = 16,
                  margin: int = 10, seed: int | None = None, name: str | None = None,
-                 label: bool = False, radius: int = 4) -> None:
+                 label: bool = False, radius: int = 4, sample_after: int = 0) -> None:
         k = len(GUIDE_CHANNELS)
         channels = (*DENSE_CHANNELS, *GUIDE_CHANNELS) if scorer is None else scorer.channels
         if channels[-k:] != GUIDE_CHANNELS or any(c not in DENSE_CHANNELS for c in channels[:-k]):
@@ -128,6 +131,9 @@ class GuideImitationPolicy(GuidePIBTPolicy):
         self.deterministic = bool(deterministic)
         self.temperature = float(temperature)
         self.rule = rule
+        self.sample_after = int(sample_after)
+        self._best = np.zeros(0, dtype=np.int64)      # per row: least distance so far
+        self._stuck = np.zeros(0, dtype=np.int64)     # per row: steps since it fell
         self._observer: DenseObserver | None = None
         #: seconds of the last :meth:`act`: ``features_s`` (windows and guide channels),
         #: ``scores_s`` (the network), ``rule_s`` (argmax or sample, then the rule)
@@ -135,6 +141,7 @@ class GuideImitationPolicy(GuidePIBTPolicy):
 
     def reset(self, env: Any, seed: int | None = None) -> None:
         super().reset(env, seed)
+        self._best = np.zeros(0, dtype=np.int64)
         self._observer = DenseObserver(env.unwrapped.grid, self.radius,
                                        self.channels[:-len(GUIDE_CHANNELS)])
 
@@ -149,6 +156,18 @@ class GuideImitationPolicy(GuidePIBTPolicy):
         assert self.guide is not None
         return observe_features(self._observer, env, agents, self.guide, rows, cells, priorities)
 
+    def _count_stuck(self, rows: np.ndarray, togo: np.ndarray) -> None:
+        """Steps since each agent last reached a new minimum distance (0 on its goal)."""
+        if self.sample_after <= 0:
+            return
+        if self._best.shape[0] != len(self._agents):   # first step of an episode
+            self._best = np.full(len(self._agents), np.iinfo(np.int64).max, dtype=np.int64)
+            self._stuck = np.zeros(len(self._agents), dtype=np.int64)
+        togo = np.asarray(togo, dtype=np.int64)
+        better = (togo < self._best[rows]) | (togo == 0)
+        self._best[rows] = np.minimum(self._best[rows], togo)
+        self._stuck[rows] = np.where(better, 0, self._stuck[rows] + 1)
+
     def act(self, env: Any, observations: dict[str, Any]) -> dict[str, int]:
         """The model's moves (module docstring). With ``label=True`` the teacher's moves in
         the same state are computed too (:attr:`last_labels`, :attr:`last_features`: DAgger's
@@ -162,7 +181,8 @@ class GuideImitationPolicy(GuidePIBTPolicy):
         else:
             instance, agents, rows = self._live(env)
             cells = np.asarray(instance.starts, dtype=np.int64)
-            self._rank(rows, cells, instance.goals)
+            _, dist, drows = self._rank(rows, cells, instance.goals)
+            self._count_stuck(rows, dist.lookup(drows, cells))
             priorities = self._step_priorities(rows, cells == instance.goals)
         if not agents:
             return dict.fromkeys(observations, 0)
@@ -186,8 +206,10 @@ class GuideImitationPolicy(GuidePIBTPolicy):
             p /= p.sum(axis=1, keepdims=True)
             u = self._rng.random((p.shape[0], 1))
             act = np.minimum((p.cumsum(axis=1) < u).sum(axis=1), 4).astype(np.int64)
-            wall = blocked[np.arange(act.shape[0]), act]   # a rounding tail past the last move
-            act[wall] = scores[wall].argmax(axis=1)
+            keep = blocked[np.arange(act.shape[0]), act]   # a rounding tail past the last move
+            if self.sample_after > 0:
+                keep |= self._stuck[rows] < self.sample_after
+            act[keep] = scores[keep].argmax(axis=1)
         if self.rule == "yield":
             from mapf_env.policies.guide_follow import yield_rule
 
