@@ -19,6 +19,7 @@ errors to stderr. Exit codes: 0 success, 1 a run finished but failed (e.g. downl
 from __future__ import annotations
 
 import argparse
+import re
 import sys
 import time
 from collections.abc import Sequence
@@ -303,7 +304,9 @@ def _configure_bench_thesis(p: argparse.ArgumentParser) -> None:
 
     p.add_argument("--map", default=THESIS_MAP, help=f"map (default: {THESIS_MAP})")
     p.add_argument("--scen", type=_name_list, default=list(THESIS_SCENARIOS),
-                   help="comma-separated scenario files or names (default: even-1..5)")
+                   help="comma-separated scenario files or names; a short name such as even-1 "
+                        "or random-3 is taken as MAP-even-1 (default: "
+                        "warehouse-10-20-10-2-1-even-1..5)")
     p.add_argument("--protocol", choices=("buckets", "first-n"), default="buckets",
                    help="robot selection: the thesis's buckets (default) or the first N rows")
     p.add_argument("--agents", type=_int_list, default=list(THESIS_AGENT_COUNTS),
@@ -331,10 +334,18 @@ def _configure_bench_thesis(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
 
 
+def _scenario_names(map_name: str, names: list[str]) -> list[str]:
+    """``even-1`` -> ``MAP-even-1`` (MovingAI's scenario names); files and full names unchanged."""
+    short = re.compile(r"(even|random)-\d+")
+    plain_map = "/" not in map_name and not map_name.endswith(".map")
+    return [f"{map_name}-{n}" if plain_map and short.fullmatch(n) else n for n in names]
+
+
 def cmd_bench_thesis(args: argparse.Namespace) -> int:
     from mapf_env.evaluation.thesis import comparison_table, run_thesis, thesis_table
 
     start = time.perf_counter()
+    args.scen = _scenario_names(args.map, args.scen)
     records = run_thesis(map=args.map, scenarios=args.scen, agent_counts=args.agents,
                          planners=args.planners, protocol=args.protocol,
                          time_limit=args.time_limit, replan=args.replan, switch=args.switch,

@@ -310,3 +310,12 @@ def test_cli__train_summary_is_strict_json_without_nan():
     decoded = json.loads(text, parse_constant=refuse)  # NaN / Infinity would be refused
     assert decoded == {"held_out": {"success_rate": 0.0, "mean_soc_solved": None},
                        "dagger": [{"loss": None}, {"loss": 1.5}], "timesteps": 8}
+
+
+def test_cli__bench_thesis_short_scenario_names():
+    from mapf_env.cli import _scenario_names
+
+    assert _scenario_names("warehouse-10-20-10-2-1", ["even-1", "random-12", "x.scen"]) == [
+        "warehouse-10-20-10-2-1-even-1", "warehouse-10-20-10-2-1-random-12", "x.scen"]
+    assert _scenario_names("maps/w.map", ["even-1"]) == ["even-1"]
+    assert _scenario_names("w", ["w-even-1", "even-1x"]) == ["w-even-1", "even-1x"]
