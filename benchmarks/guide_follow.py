@@ -27,34 +27,17 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from learned_guide import POGEMA, _ints  # noqa: E402
+from learned_guide import _ints  # noqa: E402
+from learned_guide import pogema_episodes as episodes  # noqa: E402
 
-import mapf_env  # noqa: E402
 from mapf_env.evaluation import run_episode  # noqa: E402
-from mapf_env.maps.pogema import experiment_layout, parse_pogema_map, pogema_one_shot  # noqa: E402
 from mapf_env.policies import make_policy  # noqa: E402
-
-
-def episodes(n: int, seeds: list[int], offset: int = 1000, layout: str = "experiment"):
-    """``(label, seed, make_env, instance)``: POGEMA 1.4.0's one-shot draw ``offset + k`` on the
-    experiment marking for each ``k`` in ``seeds`` (offset 1000: validation; 0: the evaluation
-    draws of ``learned_vs_planners.py pogema --pogema-layout experiment``)."""
-    text = (POGEMA / "wfi_warehouse.pogema.txt").read_text()
-    pmap = parse_pogema_map(experiment_layout(text) if layout == "experiment" else text,
-                            name="wfi_warehouse")
-    grid = pmap.grid
-    for k in seeds:
-        inst = pogema_one_shot(pmap, n, offset + k)
-        yield inst.name, k, (lambda: mapf_env.parallel_env(grid, None, num_agents=n,
-                                                           max_cycles=128)), inst
 
 
 def run_one(make_env, spec: str, seed: int, inst) -> dict:
     env = make_env()
     pol = make_policy(spec, seed=seed)
-    original = env.reset
-    env.reset = lambda seed=None, options=None: original(seed=seed, options={"instance": inst})
-    rec = run_episode(env, pol, seed=seed)
+    rec = run_episode(env, pol, seed=seed, options={"instance": inst})
     on_goal = float(np.mean(env.unwrapped.at_goal))
     env.close()
     return {"success": bool(rec.success), "isr": float(on_goal), "soc": rec.sum_of_costs,

@@ -52,11 +52,19 @@ def episodes(suite: str, n: int, seeds: list[int]):
             yield f"even-{900 + k}", k, (lambda scen=scen: mapf_env.parallel_env(
                 grid, scen, num_agents=n, max_cycles=512)), None
         return
-    pmap = parse_pogema_map(experiment_layout((POGEMA / "wfi_warehouse.pogema.txt")
-                                              .read_text()), name="wfi_warehouse")
+    yield from pogema_episodes(n, seeds)
+
+
+def pogema_episodes(n: int, seeds: list[int], offset: int = 1000, layout: str = "experiment"):
+    """``(label, seed, make_env, instance)``: POGEMA 1.4.0's one-shot draw ``offset + k`` on the
+    experiment (or ``"raw"``) marking for each ``k`` in ``seeds``, 128 steps (offset 1000:
+    validation; 0: the evaluation draws of ``learned_vs_planners.py pogema``)."""
+    text = (POGEMA / "wfi_warehouse.pogema.txt").read_text()
+    pmap = parse_pogema_map(experiment_layout(text) if layout == "experiment" else text,
+                            name="wfi_warehouse")
     grid = pmap.grid
     for k in seeds:
-        inst = pogema_one_shot(pmap, n, 1000 + k)
+        inst = pogema_one_shot(pmap, n, offset + k)
         yield inst.name, k, (lambda: mapf_env.parallel_env(grid, None, num_agents=n,
                                                            max_cycles=128)), inst
 
@@ -64,11 +72,8 @@ def episodes(suite: str, n: int, seeds: list[int]):
 def run_one(make_env, spec: str, seed: int, inst) -> dict:
     env = make_env()
     pol = make_policy(spec, seed=seed)
-    if inst is not None:   # reset onto the given instance
-        original = env.reset
-        env.reset = lambda seed=None, options=None: original(seed=seed,
-                                                             options={"instance": inst})
-    rec = run_episode(env, pol, seed=seed)
+    rec = run_episode(env, pol, seed=seed,
+                      options=None if inst is None else {"instance": inst})
     times = [s.action_time_s for s in rec.steps] or [0.0]
     env.close()
     return {"success": bool(rec.success), "soc": rec.sum_of_costs, "lb": rec.lower_bound_soc,

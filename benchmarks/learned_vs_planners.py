@@ -231,17 +231,9 @@ def run(args) -> list[dict]:
 
 
 def _run_instance(env, policy, seed, inst):
-    """run_episode on a given instance: the env is reset with ``options={"instance": ...}``."""
-    original = env.reset
-
-    def reset(seed=None, options=None):
-        return original(seed=seed, options={"instance": inst})
-
-    env.reset = reset
-    try:
-        return run_episode(env, policy, seed=seed, max_planner_failures=1)
-    finally:
-        env.reset = original
+    """run_episode on a given instance (the env is reset with ``options={"instance": ...}``)."""
+    return run_episode(env, policy, seed=seed, max_planner_failures=1,
+                       options={"instance": inst})
 
 
 def summarise(rows: list[dict]) -> tuple[str, dict]:

@@ -61,6 +61,24 @@ def test_run_episode__costs_follow_the_design_definition():
     assert [s.agents_at_goal for s in record.steps] == [1, 2, 3]
 
 
+def test_run_episode__options_reach_the_env_reset():
+    """``options={"instance": inst}`` runs that instance in a package env (whatever its seed);
+    without options the env draws its own."""
+    import mapf_env
+    from mapf_env.core.instance import Instance
+
+    grid = GridMap.from_ascii("......\n......\n......", name="open")
+    inst = Instance(grid, np.array([0, 17]), np.array([5, 12]), name="given")
+    env = mapf_env.parallel_env(grid, None, num_agents=2, max_cycles=20, observations=False)
+    from mapf_env.policies import make_policy
+
+    record = run_episode(env, make_policy("pbs"), seed=3, options={"instance": inst})
+    assert record.success and record.lower_bound_soc == 10
+    np.testing.assert_array_equal(env.unwrapped.positions, inst.goals)
+    drawn = run_episode(env, make_policy("pbs"), seed=3)
+    assert drawn.scenario != "given"
+
+
 def test_run_episode__unfinished_agents_cost_the_episode_length():
     env = corridor_env(max_cycles=5)
     waiter = CallablePolicy(lambda obs: {a: 0 for a in obs}, name="wait")

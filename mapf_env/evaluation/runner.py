@@ -137,7 +137,8 @@ def run_episode(env: EnvLike, policy: Any, seed: int | None = None, *,
                 max_planner_failures: int | None = None, scenario: str | None = None,
                 selection: str = "", progress: Any = None,
                 on_reset: Callable[[Any], None] | None = None,
-                on_step: Callable[[Any, StepRecord], None] | None = None) -> EpisodeRecord:
+                on_step: Callable[[Any, StepRecord], None] | None = None,
+                options: dict[str, Any] | None = None) -> EpisodeRecord:
     """Run one episode of ``policy`` in ``env`` (a PettingZoo ``ParallelEnv`` of this package).
 
     Args:
@@ -152,6 +153,7 @@ def run_episode(env: EnvLike, policy: Any, seed: int | None = None, *,
         on_reset: optional ``on_reset(env)`` called after the resets, before the first step.
         on_step: optional ``on_step(env, step_record)`` called after every ``env.step`` (outside
             the timed sections), e.g. to grab rendered frames.
+        options: passed to ``env.reset``, e.g. ``{"instance": inst}`` to run a given instance.
 
     The env builds observations exactly when the policy needs them: one that declares
     ``needs_observations = False`` (an expert) runs with ``env.unwrapped.build_observations``
@@ -164,7 +166,7 @@ def run_episode(env: EnvLike, policy: Any, seed: int | None = None, *,
     """
     with _observations_for(env, policy):
         return _run_episode(env, policy, seed, max_planner_failures, scenario, selection,
-                            progress, on_reset, on_step)
+                            progress, on_reset, on_step, options)
 
 
 @contextlib.contextmanager
@@ -186,8 +188,10 @@ def _observations_for(env: EnvLike, policy: Any) -> Iterator[None]:
 def _run_episode(env: EnvLike, policy: Any, seed: int | None, max_planner_failures: int | None,
                  scenario: str | None, selection: str, progress: Any,
                  on_reset: Callable[[Any], None] | None,
-                 on_step: Callable[[Any, StepRecord], None] | None) -> EpisodeRecord:
-    observations, infos = env.reset(seed=seed)
+                 on_step: Callable[[Any, StepRecord], None] | None,
+                 options: dict[str, Any] | None) -> EpisodeRecord:
+    observations, infos = (env.reset(seed=seed) if options is None
+                           else env.reset(seed=seed, options=options))
     base = env.unwrapped
     agents = list(base.possible_agents)
     index = {agent: i for i, agent in enumerate(agents)}

@@ -66,15 +66,12 @@ def pogema_draw(num_agents: int, seed: int, layout: str = "raw") -> Any:
     return pogema_one_shot(pmap, num_agents, seed)
 
 
-def _env_for(inst: Any) -> Any:
+def one_shot_env(inst: Any, max_cycles: int = 128) -> Any:
+    """An env for one-shot episodes of ``inst`` (reset it with ``options={"instance": inst}``)."""
     import mapf_env
 
-    env = mapf_env.parallel_env(inst.grid, None, num_agents=len(inst.starts), max_cycles=128,
-                                observations=False)
-    original = env.reset
-    env.reset = lambda seed=None, options=None: original(  # type: ignore[method-assign]
-        seed=seed, options={"instance": inst})
-    return env
+    return mapf_env.parallel_env(inst.grid, None, num_agents=len(inst.starts),
+                                 max_cycles=max_cycles, observations=False)
 
 
 def record(num_agents: int, episodes: int, *, seed: int, radius: int = 4,
@@ -100,8 +97,8 @@ def record(num_agents: int, episodes: int, *, seed: int, radius: int = 4,
     guide_slot = len(DENSE_CHANNELS) + 1
     for k in range(count):
         inst = instances[k] if instances is not None else pogema_draw(num_agents, seed + k)
-        env = _env_for(inst)
-        obs, _ = env.reset(seed=seed + k)
+        env = one_shot_env(inst)
+        obs, _ = env.reset(seed=seed + k, options={"instance": inst})
         driver = GuideImitationPolicy(learner, label=True, radius=radius, seed=seed + k,
                                       rule=rule, deterministic=deterministic)
         reset_policy(driver, env, seed=seed + k)
@@ -142,9 +139,9 @@ def validate(model: Any, agents: list[int], seeds: list[int], *, rule: str = "no
         succ, isr = [], []
         for s in seeds:
             inst = pogema_draw(n, s, layout)
-            env = _env_for(inst)
+            env = one_shot_env(inst)
             pol = GuideImitationPolicy(model, rule=rule, deterministic=deterministic, seed=s)
-            rec = run_episode(env, pol, seed=s)
+            rec = run_episode(env, pol, seed=s, options={"instance": inst})
             succ.append(bool(rec.success))
             isr.append(float(np.mean(env.unwrapped.at_goal)))
             env.close()

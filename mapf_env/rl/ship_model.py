@@ -44,7 +44,7 @@ from mapf_env.errors import DatasetError
 from mapf_env.policies.learned import GUIDE_CHANNELS, MLPScorer
 from mapf_env.policies.learned_guide import GUIDE_SHIELD_DEFAULTS
 from mapf_env.rl.dense_data import DenseDataset
-from mapf_env.rl.guide_imitation import MIN_TRAIN_SEED, record, validate
+from mapf_env.rl.guide_imitation import MIN_TRAIN_SEED, one_shot_env, record, validate
 
 __all__ = ["POGEMA_COUNTS", "SHIELD", "UNSHIELDED", "WAREHOUSE_CELLS", "main",
            "training_instances", "validate_round"]
@@ -112,7 +112,6 @@ def _record_all(args: argparse.Namespace, log: Any, *, learner: MLPScorer | None
 def _warehouse_validation(model: MLPScorer, n: int, seeds: list[int], max_cycles: int,
                           rule: str, deterministic: bool) -> dict[str, float]:
     """Unshielded success on generated even scenarios of warehouse-10-20-10-2-1, seeds 900+."""
-    import mapf_env
     from mapf_env.evaluation import run_episode
     from mapf_env.maps import warehouse
     from mapf_env.maps.scenarios import generate
@@ -124,13 +123,9 @@ def _warehouse_validation(model: MLPScorer, n: int, seeds: list[int], max_cycles
         if s < 900:
             raise DatasetError(f"expected warehouse validation seeds >= 900, found {s}")
         inst = generate(grid, n, "even", s).instance(grid)
-        env = mapf_env.parallel_env(grid, None, num_agents=n, max_cycles=max_cycles,
-                                    observations=False)
-        original = env.reset
-        env.reset = lambda seed=None, options=None, _i=inst, _o=original: _o(  # type: ignore
-            seed=seed, options={"instance": _i})
+        env = one_shot_env(inst, max_cycles)
         pol = GuideImitationPolicy(model, rule=rule, deterministic=deterministic, seed=s)
-        wins.append(bool(run_episode(env, pol, seed=s).success))
+        wins.append(bool(run_episode(env, pol, seed=s, options={"instance": inst}).success))
         env.close()
     return {"success": float(np.mean(wins)), "episodes": len(seeds)}
 
