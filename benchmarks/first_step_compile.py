@@ -15,25 +15,14 @@ in rotation, on a shared machine::
 
 from __future__ import annotations
 
-import collections
+import sys
 import time
+from pathlib import Path
 
 from numba.core import event
 
-_own: dict[str, float] = collections.defaultdict(float)
-_stack: list[list] = []
-
-
-class _Listener(event.Listener):
-    def on_start(self, ev) -> None:
-        _stack.append([time.perf_counter(), ev.data["dispatcher"], 0.0])
-
-    def on_end(self, ev) -> None:
-        start, dispatcher, children = _stack.pop()
-        took = time.perf_counter() - start
-        _own[dispatcher.py_func.__qualname__] += took - children
-        if _stack:
-            _stack[-1][2] += took
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from compile_time import _Listener, _own  # noqa: E402  (the demo's compile-time listener)
 
 
 def main() -> None:
