@@ -115,6 +115,24 @@ def test_spec_of_a_guide_imitation_model(tmp_path):
         make_policy(f"learned:shield=none:model={path}:jitter=0.1")
 
 
+def _episode_moves(pol, inst, *, walls_checked: bool) -> list[dict]:
+    """Every step's moves of ``pol`` in a 30-step episode of ``inst`` (seed 3); with
+    ``walls_checked`` no move may leave the free cells."""
+    env = parallel_env(inst.grid, None, num_agents=8, max_cycles=30, observations=False)
+    env.reset(seed=3, options={"instance": inst})
+    pol.reset(env, seed=3)
+    moves = []
+    while env.agents:
+        acts = pol.act(env, {a: None for a in env.agents})
+        if walls_checked:
+            cells = env.unwrapped.positions
+            for a, m in acts.items():
+                assert inst.grid.neighbors[cells[env.unwrapped.agent_index(a)], m] >= 0
+        moves.append(acts)
+        env.step(acts)
+    return moves
+
+
 def test_sampled_student_is_seeded_and_never_walks_into_walls(tmp_path):
     """``deterministic=False`` (the session-6 setting): the same seed gives the same episode,
     the moves differ from the argmax somewhere, and no move leaves the free cells."""
@@ -128,33 +146,14 @@ def test_sampled_student_is_seeded_and_never_walks_into_walls(tmp_path):
     for spec in ("deterministic=false", "deterministic=false", "deterministic=true"):
         pol = make_policy(f"learned:shield=none:model={path}:rule=yield:{spec}", seed=3)
         assert pol.deterministic == (spec == "deterministic=true")
-        env = parallel_env(inst.grid, None, num_agents=8, max_cycles=30, observations=False)
-        env.reset(seed=3, options={"instance": inst})
-        pol.reset(env, seed=3)
-        moves = []
-        while env.agents:
-            acts = pol.act(env, {a: None for a in env.agents})
-            cells = env.unwrapped.positions
-            for a, m in acts.items():
-                assert inst.grid.neighbors[cells[env.unwrapped.agent_index(a)], m] >= 0
-            moves.append(acts)
-            env.step(acts)
-        runs.append(moves)
+        runs.append(_episode_moves(pol, inst, walls_checked=True))
     assert runs[0] == runs[1]
     assert runs[0] != runs[2]
     # sample_after=K: only agents K steps without a new least distance sample; with K past
     # the episode's length nobody does, so the moves are the argmax's
     pol = GuideImitationPolicy(MLPScorer.load(path), rule="yield", deterministic=False,
                                sample_after=1000, seed=3)
-    env = parallel_env(inst.grid, None, num_agents=8, max_cycles=30, observations=False)
-    env.reset(seed=3, options={"instance": inst})
-    pol.reset(env, seed=3)
-    moves = []
-    while env.agents:
-        acts = pol.act(env, {a: None for a in env.agents})
-        moves.append(acts)
-        env.step(acts)
-    assert moves == runs[2]
+    assert _episode_moves(pol, inst, walls_checked=False) == runs[2]
 
 
 def test_validation_seeds_outside_1000_1127_are_refused(capsys):

@@ -28,7 +28,7 @@ from mapf_env.policies.learned_guide import (
     GuideModelShield,
     is_guide_model,
 )
-from tests.test_shield import _random_instance
+from tests.test_shield import _assert_moves_are_executed_exactly, _random_instance
 
 CHANNELS = (*DENSE_CHANNELS, *GUIDE_CHANNELS)
 
@@ -57,17 +57,7 @@ def test_guide_model_shield_moves_are_executed_exactly(seed, size, agents, walls
                               fallback_after=fallback, team_fallback_after=team,
                               guide_release=release)
     policy.reset(env, seed=0)
-    base = env.unwrapped
-    neighbors = inst.grid.neighbors
-    while env.agents:
-        before = base.positions
-        actions = policy.act(env, {a: None for a in env.agents})
-        proposed = np.array([neighbors[before[i], actions[a]]
-                             for i, a in enumerate(base.possible_agents)])
-        assert (proposed >= 0).all(), "a move into a wall"
-        _, _, _, _, infos = env.step(actions)
-        assert not any(infos[a]["collisions"] for a in infos), "the env cancelled a move"
-        np.testing.assert_array_equal(base.positions, proposed)
+    _assert_moves_are_executed_exactly(env, policy, inst.grid, invalid_checked=False)
 
 
 class _Recording:

@@ -28,13 +28,18 @@ def _open(n: int = 6) -> GridMap:
     return GridMap.from_passable(np.ones((n, n), dtype=bool))
 
 
-def test_first_update_gives_shortest_paths_then_spends_the_budget():
+def _four_crossing():
+    """``(grid, goals, cells, dist, rows)``: four agents crossing a 6x6 open map corner to
+    corner."""
     grid = _open()
     goals = np.array([5, 30, 35, 0])
     cells = np.array([30, 5, 0, 35])
-    dist = grid.distance_matrix(goals)
+    return grid, goals, cells, grid.distance_matrix(goals), np.arange(4)
+
+
+def test_first_update_gives_shortest_paths_then_spends_the_budget():
+    grid, goals, cells, dist, rows = _four_crossing()
     guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
-    rows = np.arange(4)
     assert guide.update(grid.neighbors, dist, rows, cells, goals) == 4
     assert guide.searches == 0 and guide.rolling is not None and guide.rolling.passes == 1
     for i in range(4):   # the first step: shortest paths only
@@ -144,11 +149,7 @@ def test_guide_budget_is_checked():
 def test_one_budget_per_step_however_many_updates():
     """A scorer may update the guide before the policy in the same step (GuideModelScores):
     after begin_step the calls of one step share one budget."""
-    grid = _open()
-    goals = np.array([5, 30, 35, 0])
-    cells = np.array([30, 5, 0, 35])
-    dist = grid.distance_matrix(goals)
-    rows = np.arange(4)
+    grid, goals, cells, dist, rows = _four_crossing()
     guide = RollingGuidePaths(4, grid.num_cells, budget=1, seed=0)
     for step in range(3):
         guide.begin_step()
@@ -209,11 +210,7 @@ def test_an_unreachable_goal_gets_no_path_and_no_huge_table():
 def test_guide_cells_stops_starting_searches_once_the_step_expanded_enough():
     """guide_cells = C: no search starts in a step once it expanded C cells per agent; a
     running search is not cut, so with C = 1 every step runs exactly one search."""
-    grid = _open()
-    goals = np.array([5, 30, 35, 0])
-    cells = np.array([30, 5, 0, 35])
-    dist = grid.distance_matrix(goals)
-    rows = np.arange(4)
+    grid, goals, cells, dist, rows = _four_crossing()
     guide = RollingGuidePaths(4, grid.num_cells, cells=1, seed=0)
     guide.update(grid.neighbors, dist, rows, cells, goals)   # the first step: no search
     assert guide.searches == 0

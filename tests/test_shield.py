@@ -74,8 +74,15 @@ def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties
                             guide=guide is not None, guide_weight=guide or 0.0,
                             guide_release=release, guide_budget=budget)
     policy.reset(env, seed=0)
+    _assert_moves_are_executed_exactly(env, policy, inst.grid, invalid_checked=True)
+
+
+def _assert_moves_are_executed_exactly(env, policy, grid, *, invalid_checked: bool) -> None:
+    """Run the episode: every joint move the policy proposes stays on free cells and the env
+    executes it unchanged (no collision cancelled it; with ``invalid_checked`` no action was
+    invalid)."""
     base = env.unwrapped
-    neighbors = inst.grid.neighbors
+    neighbors = grid.neighbors
     while env.agents:
         before = base.positions
         actions = policy.act(env, {a: None for a in env.agents})
@@ -84,7 +91,8 @@ def test_shield_moves_are_executed_exactly(seed, size, agents, walls, swap, ties
         assert (proposed >= 0).all(), "a move into a wall"
         _, _, _, _, infos = env.step(actions)
         assert not any(infos[a]["collisions"] for a in infos), "the env cancelled a move"
-        assert not any(infos[a]["invalid_action"] for a in infos)
+        if invalid_checked:
+            assert not any(infos[a]["invalid_action"] for a in infos)
         np.testing.assert_array_equal(base.positions, proposed)
 
 
