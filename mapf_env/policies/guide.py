@@ -154,17 +154,31 @@ class GuidePaths:
         out[hit] = self.vals[at[hit]]
         return out
 
+    def _stalled_after(self, rows: np.ndarray, d: np.ndarray) -> np.ndarray:
+        """The release rule's stall counts of ``rows`` once this step (distances ``d``) is
+        counted: 0 on a new least distance or on the goal, else one more."""
+        return np.where((d < self._best[rows]) | (d == 0), 0, self._stalled[rows] + 1)
+
     def observe(self, rows: np.ndarray, togo: np.ndarray) -> None:
         """Count one step of the release rule; ``togo``: each agent's distance to its goal."""
         if self.release_after <= 0:
             return
         rows = np.asarray(rows, dtype=np.int64)
         d = np.asarray(togo, dtype=np.int64)
-        better = d < self._best[rows]
+        stalled = self._stalled_after(rows, d)
         self._best[rows] = np.minimum(d, self._best[rows])
-        stalled = np.where(better | (d == 0), 0, self._stalled[rows] + 1)
         self._stalled[rows] = stalled
         self.released[rows[stalled >= self.release_after]] = True
+
+    def released_ahead(self, rows: np.ndarray, togo: np.ndarray) -> np.ndarray:
+        """``(B,)`` bool: which of ``rows`` are released once :meth:`observe` counts this step
+        (``togo``), computed without changing any count (for a scorer that runs before it)."""
+        rows = np.asarray(rows, dtype=np.int64)
+        released = self.released[rows].copy()
+        if self.release_after > 0:
+            stalled = self._stalled_after(rows, np.asarray(togo, dtype=np.int64))
+            released |= stalled >= self.release_after
+        return released
 
     def moves(self, neighbors: np.ndarray, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
         """``(B,)`` int64: each agent's guide move (action 1-4), -1 where it has none (off its

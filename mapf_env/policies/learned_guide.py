@@ -57,15 +57,7 @@ class _ReleasedAhead:
 
     def __init__(self, guide: Any, rows: np.ndarray, togo: np.ndarray) -> None:
         self.guide = guide
-        rows = np.asarray(rows, dtype=np.int64)
-        released = guide.released[rows].copy()
-        if guide.release_after > 0:
-            d = np.asarray(togo, dtype=np.int64)
-            # GuidePaths.observe's count, one step ahead, read-only (_best / _stalled are the
-            # counts that observe itself updates right after the scores)
-            stalled = np.where((d < guide._best[rows]) | (d == 0), 0, guide._stalled[rows] + 1)
-            released |= stalled >= guide.release_after
-        self.released = released
+        self.released = guide.released_ahead(rows, togo)
 
     def moves(self, neighbors: np.ndarray, rows: np.ndarray, cells: np.ndarray) -> np.ndarray:
         out = self.guide.moves(neighbors, rows, cells)
