@@ -204,9 +204,7 @@ class ShieldedPolicy:
                 self._best[r] = np.iinfo(np.int64).max
                 self._stalled[r] = 0
                 self._fallen[r] = False
-            bfs_fill_rows(self._grid.neighbors, np.asarray(goals, dtype=np.int64)[changed], r,
-                          self._dist, int(UNREACHABLE), self._queue)
-            self._goals[r] = goals[changed]
+            self._fill_rows(r, np.asarray(goals)[changed])
         fresh = np.flatnonzero(self._fresh[rows])
         if fresh.size:   # PIBT's initial tie-breaker, at the agent's first step
             r = rows[fresh]
@@ -214,22 +212,24 @@ class ShieldedPolicy:
                                                   self._grid.num_cells)
             self._fresh[r] = False
 
+    def _fill_rows(self, rows: np.ndarray, goals: np.ndarray) -> None:
+        """The distance rows of ``rows`` towards ``goals`` (one BFS call for all)."""
+        bfs_fill_rows(self._grid.neighbors, np.asarray(goals, dtype=np.int64), rows,
+                      self._dist, int(UNREACHABLE), self._queue)
+        self._goals[rows] = goals
+
     def prepare(self, env: Any) -> None:
         """Per-episode setup that no decision depends on, run by :meth:`reset` (after the
         env's reset): the distance rows of the agents' current goals, the scorer's own (its
-        ``prepare(env)``, or the rows of its ``observer(env)``, a
-        :class:`~mapf_env.envs.dense.DenseObserver`), and with ``guide_budget`` the guide
+        ``prepare(env)``, e.g. a dense observer's rows), and with ``guide_budget`` the guide
         planner's memory. The moves are the same as without it (the first step fills only
         what is missing)."""
         instance = current_instance(env)
         if instance is None:
             return
         prepare = getattr(self.scorer, "prepare", None)
-        observer = getattr(self.scorer, "observer", None)
         if callable(prepare):
             prepare(env)
-        elif callable(observer):   # LearnedPolicy: its dense observer's distance rows
-            observer(env).distances(env.unwrapped.goals)
         if self._grid is None or instance.grid is not self._grid:
             self._setup(env, instance.grid)
         agents = instance_agents(env, instance)
@@ -238,10 +238,7 @@ class ShieldedPolicy:
         rows = np.fromiter((self._index[a] for a in agents), dtype=np.int32, count=len(agents))
         changed = np.flatnonzero(self._goals[rows] != instance.goals)
         if changed.size:
-            r = rows[changed].astype(np.int64)
-            bfs_fill_rows(self._grid.neighbors, np.asarray(instance.goals, np.int64)[changed],
-                          r, self._dist, int(UNREACHABLE), self._queue)
-            self._goals[r] = instance.goals[changed]
+            self._fill_rows(rows[changed].astype(np.int64), np.asarray(instance.goals)[changed])
         if isinstance(self.guide_paths, RollingGuidePaths) and self.guide_paths.rolling is None:
             self.guide_paths.reserve(self._grid.neighbors, self._dist, rows, instance.starts)
 
